@@ -1,0 +1,130 @@
+"""What every FMU of the project shares: array-backed variables and a correct ModelStructure.
+
+pythonfmu declares scalar variables one by one and writes a ModelStructure without
+dependencies (which FMI 2.0 reads as "depends on every input") and without
+InitialUnknowns. This base class
+
+* backs every Real variable by one float64 buffer indexed by value reference, so that a
+  vector such as ``q[1..16]`` is a numpy view the model code reads and writes directly,
+  and ``fmi2GetReal``/``fmi2SetReal`` are a single fancy-indexing operation;
+* writes ``ModelStructure/Outputs`` and ``InitialUnknowns`` with explicit dependencies:
+  none for a plant (no direct feedthrough), every input for a sampled controller, whose
+  commands for [t_k, t_k+1) are computed in doStep(t_k) from the inputs set at t_k.
+
+It is the only module of ``fsr`` that knows FMI; the model modules never import it.
+"""
+from __future__ import annotations
+
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+CAPACITY = 2048  # value references per FMU; far above what any FMU here declares
+
+
+class ArraySlave(Fmi2Slave):
+    """Base of the project's FMUs. Subclasses declare variables with `real_vector`,
+    `real_scalar` and `integer_parameter`, and set FEEDTHROUGH."""
+
+    #: True when outputs are computed in doStep from the inputs set before it (sampled
+    #: controllers); False when outputs depend only on the internal state (the plant).
+    FEEDTHROUGH = False
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._buffer = np.zeros(CAPACITY)
+        self._is_real = np.zeros(CAPACITY, dtype=bool)
+
+    # ------------------------------------------------------------------ declaration
+    def real_vector(self, name: str, size: int, causality: Fmi2Causality, description: str,
+                    start=0.0, variability: Fmi2Variability | None = None) -> np.ndarray:
+        """Declare name[1..size] (1-based, structured naming) and return its view (size,)."""
+        first = len(self.vars)
+        if first + size > CAPACITY:
+            raise ValueError(f"{name}: more than {CAPACITY} variables in one FMU")
+        view = self._buffer[first:first + size]
+        view[:] = start
+        variability = variability or _default_variability(causality)
+        for i in range(size):
+            vr = first + i
+            self._is_real[vr] = True
+            self.register_variable(Real(
+                f"{name}[{i + 1}]", causality=causality, variability=variability,
+                description=description, getter=_element_getter(self._buffer, vr),
+                setter=_element_setter(self._buffer, vr)))
+        return view
+
+    def real_scalar(self, name: str, causality: Fmi2Causality, description: str,
+                    start: float = 0.0, variability: Fmi2Variability | None = None) -> np.ndarray:
+        """Declare one Real; returns a (1,) view so that the FMU code can write view[0]."""
+        vr = len(self.vars)
+        view = self._buffer[vr:vr + 1]
+        view[0] = start
+        self._is_real[vr] = True
+        self.register_variable(Real(
+            name, causality=causality,
+            variability=variability or _default_variability(causality),
+            description=description, getter=_element_getter(self._buffer, vr),
+            setter=_element_setter(self._buffer, vr)))
+        return view
+
+    def integer_parameter(self, name: str, start: int, description: str) -> None:
+        """Declare a fixed Integer parameter stored as attribute `name`."""
+        setattr(self, name, int(start))
+        self.register_variable(Integer(
+            name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description=description))
+
+    # ------------------------------------------------------------------ fast access
+    def get_real(self, vrs):
+        if not self._is_real[vrs].all():
+            raise TypeError(f"{self.instance_name}: a value reference in {vrs} is not a Real")
+        return self._buffer[vrs].tolist()
+
+    def set_real(self, vrs, values):
+        if not self._is_real[vrs].all():
+            raise TypeError(f"{self.instance_name}: a value reference in {vrs} is not a Real")
+        self._buffer[vrs] = values
+
+    def fail(self, message: str) -> bool:
+        """Log `message` as an error and return the value do_step returns for fmi2Error."""
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+        return False
+
+    # ------------------------------------------------------------------ model description
+    def to_xml(self, model_options=None):
+        root = super().to_xml(model_options or {})
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        variables = list(self.vars.values())
+        outputs = [i + 1 for i, v in enumerate(variables) if v.causality == Fmi2Causality.output]
+        inputs = [i + 1 for i, v in enumerate(variables) if v.causality == Fmi2Causality.input]
+        dependencies = " ".join(map(str, inputs)) if self.FEEDTHROUGH else ""
+        if outputs:
+            _unknowns(SubElement(structure, "Outputs"), outputs, dependencies)
+            _unknowns(SubElement(structure, "InitialUnknowns"), outputs, dependencies)
+        return root
+
+
+def _unknowns(parent: Element, indices: list[int], dependencies: str) -> None:
+    for index in indices:
+        SubElement(parent, "Unknown", attrib={"index": str(index), "dependencies": dependencies})
+
+
+def _default_variability(causality: Fmi2Causality) -> Fmi2Variability:
+    if causality == Fmi2Causality.parameter:
+        return Fmi2Variability.fixed
+    return Fmi2Variability.continuous
+
+
+def _element_getter(buffer: np.ndarray, vr: int):
+    return lambda: float(buffer[vr])
+
+
+def _element_setter(buffer: np.ndarray, vr: int):
+    def setter(value):
+        buffer[vr] = value
+    return setter
