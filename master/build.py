@@ -1,0 +1,57 @@
+"""`master build`, first half: every FMU in fmus/<name>/ built from source with pythonfmu.
+
+Each fmus/<name>/ holds one script fsr_<name>.py whose Fmi2Slave subclass is the FMU. The
+FMU carries that script, the `fsr` package (the robot model and the FMU support) and
+pythonfmu, so that it runs where only numpy, scipy and pythonfmu are installed. Every
+built FMU is checked with fmpy.validation.validate_fmu; a problem fails the build.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from fmpy.validation import validate_fmu
+from pythonfmu.builder import FmuBuilder
+
+SHARED_PACKAGE = "fsr"
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built, or the built FMU is not valid."""
+
+
+def fmu_sources(fmus_dir: Path) -> dict[str, Path]:
+    """{name: script} for every fmus/<name>/fsr_<name>.py, sorted by name."""
+    sources = {}
+    for folder in sorted(p for p in fmus_dir.iterdir() if p.is_dir()):
+        script = folder / f"fsr_{folder.name}.py"
+        if script.is_file():
+            sources[folder.name] = script
+    return sources
+
+
+def build_fmus(repo_root: Path, out_dir: Path, names: list[str] | None = None) -> list[Path]:
+    """Build fmus/<name>/ into out_dir/<name>.fmu for every name (all when None)."""
+    fmus_dir = repo_root / "fmus"
+    shared = fmus_dir / SHARED_PACKAGE
+    sources = fmu_sources(fmus_dir)
+    unknown = sorted(set(names or []) - set(sources))
+    if unknown:
+        raise BuildError(f"no FMU source for {', '.join(unknown)} in {fmus_dir}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    built = []
+    for name in names or list(sources):
+        target = out_dir / f"{name}.fmu"
+        try:
+            FmuBuilder.build_FMU(sources[name], dest=target, project_files=[shared])
+        except Exception as error:  # pythonfmu raises whatever the script raised
+            raise BuildError(f"building {sources[name]}: {error}") from error
+        problems = validate_fmu(str(target))
+        if problems:
+            raise BuildError(f"{target}: " + "; ".join(problems))
+        built.append(target)
+    return built
+
+
+def repository_root() -> Path:
+    """The checkout this package was installed from (editable install)."""
+    return Path(__file__).resolve().parent.parent
