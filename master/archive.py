@@ -1,0 +1,92 @@
+"""Safe unpacking of untrusted zip archives (.ssp scenarios and the .fmu files they hold).
+
+Rejected: entries with absolute paths, drive letters, backslashes or ``..`` components,
+symbolic links, more entries or more bytes than the limits, entries whose compression
+ratio marks a zip bomb, and entries that inflate beyond their declared size. Nothing is
+written outside `destination`.
+"""
+from __future__ import annotations
+
+import stat
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+from .errors import Problem, SspError
+
+CHUNK_BYTES = 1 << 16
+
+
+@dataclass(frozen=True)
+class ArchiveLimits:
+    """Upper bounds for one archive: total unpacked bytes, entries, and inflate ratio."""
+
+    max_total_bytes: int = 1 << 30
+    max_entries: int = 10_000
+    max_ratio: float = 200.0
+    ratio_floor_bytes: int = 1 << 20  # entries smaller than this are not ratio-checked
+
+
+DEFAULT_LIMITS = ArchiveLimits()
+
+
+def unpack_archive(archive: Path, destination: Path, limits: ArchiveLimits = DEFAULT_LIMITS) -> Path:
+    """Unpack `archive` into the (new or empty) folder `destination` and return it.
+
+    Raises SspError listing every unsafe entry, before anything is written."""
+    try:
+        with zipfile.ZipFile(archive) as zipped:
+            entries = zipped.infolist()
+            problems = archive_problems(archive.name, entries, limits)
+            if problems:
+                raise SspError(problems)
+            destination.mkdir(parents=True, exist_ok=True)
+            for entry in entries:
+                if not entry.is_dir():
+                    _extract_entry(zipped, entry, destination, archive.name)
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError) as error:
+        raise SspError([Problem(archive.name, f"not a readable zip archive ({error})")]) from error
+    return destination
+
+
+def archive_problems(name: str, entries: list[zipfile.ZipInfo], limits: ArchiveLimits) -> list[Problem]:
+    """Every reason to refuse these entries, each located as ``archive!entry``."""
+    problems = [Problem(f"{name}!{entry.filename}", reason)
+                for entry in entries for reason in _entry_problems(entry, limits)]
+    if len(entries) > limits.max_entries:
+        problems.append(Problem(name, f"{len(entries)} entries, more than {limits.max_entries}"))
+    total = sum(entry.file_size for entry in entries)
+    if total > limits.max_total_bytes:
+        problems.append(Problem(name, f"unpacks to {total} bytes, more than {limits.max_total_bytes}"))
+    return problems
+
+
+def _entry_problems(entry: zipfile.ZipInfo, limits: ArchiveLimits) -> list[str]:
+    raw = entry.orig_filename
+    parts = PurePosixPath(raw.replace("\\", "/")).parts
+    reasons = []
+    if raw.startswith(("/", "\\")) or (len(raw) > 1 and raw[1] == ":"):
+        reasons.append("absolute path")
+    if ".." in parts or "\\" in raw:
+        reasons.append("path escapes the archive folder")
+    if stat.S_ISLNK(entry.external_attr >> 16):
+        reasons.append("symbolic link")
+    if entry.file_size > limits.ratio_floor_bytes and \
+            entry.file_size > limits.max_ratio * max(entry.compress_size, 1):
+        reasons.append(f"inflates {entry.compress_size} to {entry.file_size} bytes (zip bomb)")
+    return reasons
+
+
+def _extract_entry(zipped: zipfile.ZipFile, entry: zipfile.ZipInfo, destination: Path,
+                   archive_name: str) -> None:
+    """Copy one checked entry, refusing to write more bytes than it declares."""
+    target = destination.joinpath(*PurePosixPath(entry.filename).parts)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    written = 0
+    with zipped.open(entry) as source, open(target, "xb") as sink:
+        while chunk := source.read(CHUNK_BYTES):
+            written += len(chunk)
+            if written > entry.file_size:
+                raise SspError([Problem(f"{archive_name}!{entry.filename}",
+                                        "inflates beyond its declared size")])
+            sink.write(chunk)

@@ -1,0 +1,202 @@
+"""The ``master`` command line: run, validate, info, build.
+
+Exit codes: 0 the run reached its stop time (or validate/info/build succeeded);
+2 bad input or usage; 3 an FMU stopped the run (results kept); 4 an observer stopped the
+run (e.g. divergence detected; results kept); 130 interrupted by the user; 1 anything else.
+Failures print one line on stderr; --debug adds the traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import tempfile
+import traceback
+from pathlib import Path
+
+from . import __version__
+from .algorithms import ALGORITHMS
+from .engine import COMPLETED, FMU_LOGGER, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, Outcome, run
+from .errors import MasterError, SspError, Problem
+from .observers import CsvWriter, PlotWriter, Progress, SummaryWriter
+from .plan import Override, RunOptions, RunPlan, prepare, read_scenario
+
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_STOPPED_BY_FMU, EXIT_STOPPED_BY_OBSERVER = 0, 1, 2, 3, 4
+EXIT_INTERRUPTED = 130
+EXIT_OF_STATUS = {COMPLETED: EXIT_OK, STOPPED_BY_FMU: EXIT_STOPPED_BY_FMU,
+                  STOPPED_BY_OBSERVER: EXIT_STOPPED_BY_OBSERVER, INTERRUPTED: EXIT_INTERRUPTED}
+RESULTS_FILE, SUMMARY_FILE, FMU_LOG_FILE = "results.csv", "summary.json", "fmu.log"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse `argv` (default sys.argv[1:]), run the subcommand, return the exit code."""
+    arguments = _parser().parse_args(argv)
+    try:
+        return arguments.handler(arguments)
+    except MasterError as error:
+        return _fail(arguments, error, EXIT_BAD_INPUT)
+    except KeyboardInterrupt as error:
+        return _fail(arguments, error, EXIT_INTERRUPTED)
+    except Exception as error:  # the CLI edge: every other failure still ends in one line
+        return _fail(arguments, error, EXIT_FAILURE)
+
+
+def _fail(arguments: argparse.Namespace, error: BaseException, code: int) -> int:
+    if arguments.debug:
+        traceback.print_exception(error)
+    text = str(error) or type(error).__name__
+    print(f"master: {text}", file=sys.stderr)
+    return code
+
+
+def _parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", help="print the traceback of a failure")
+    parser = argparse.ArgumentParser(
+        prog="master",
+        description="Fixed-step co-simulation master for FMI 2.0 FMUs described by SSP 1.0.",
+        epilog="exit codes: 0 done, 2 bad input or usage, 3 stopped by an FMU (results kept), "
+               "4 stopped by an observer (results kept), 130 interrupted, 1 other failure")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.set_defaults(handler=lambda _: parser.print_help() or EXIT_BAD_INPUT, debug=False)
+    commands = parser.add_subparsers(title="commands")
+
+    run_parser = commands.add_parser("run", parents=[common], help="run a scenario",
+                                     description="Run an SSP scenario (.ssp archive or unpacked folder).")
+    _add_scenario_options(run_parser)
+    run_parser.add_argument("--out", type=Path, help="output folder (default results/<scenario>)")
+    run_parser.add_argument("--output", action="append", default=[], metavar="PATTERN",
+                            help="CSV column(s) instance.variable, * and ? as wildcards; repeatable "
+                                 "(default: every Real output and input)")
+    run_parser.add_argument("--every", type=_positive_int, default=1, metavar="N",
+                            help="write every N-th row (the last row is always written)")
+    run_parser.add_argument("--plot", action="append", default=[], metavar="PATTERN",
+                            help="draw the matching variables into plot_<n>.png; repeatable")
+    run_parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    run_parser.set_defaults(handler=_run)
+
+    validate_parser = commands.add_parser("validate", parents=[common], help="check a scenario",
+                                          description="Check a scenario against the SSP schemas and "
+                                                      "its FMUs, without running it.")
+    _add_scenario_options(validate_parser)
+    validate_parser.set_defaults(handler=_validate)
+
+    info_parser = commands.add_parser("info", parents=[common], help="describe a scenario",
+                                      description="Print components, connections, parameters, experiment.")
+    info_parser.add_argument("scenario", type=Path, help=".ssp archive or unpacked folder")
+    info_parser.set_defaults(handler=_info)
+
+    build_parser = commands.add_parser("build", parents=[common], help="build FMUs and pack scenarios",
+                                       description="Build fmus/<name>/ into build/fmus/<name>.fmu, then "
+                                                   "pack ssp/<name>/ into build/ssp/<name>.ssp.")
+    build_parser.add_argument("--repo", type=Path, default=Path.cwd(), help="repository root (default .)")
+    build_parser.set_defaults(handler=_build)
+    return parser
+
+
+def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", type=Path, help=".ssp archive or unpacked folder")
+    parser.add_argument("--step", type=float, help="communication step T (s); default from the SSP")
+    parser.add_argument("--stop", type=float, help="stop time (s); default DefaultExperiment stopTime")
+    parser.add_argument("--algorithm", choices=sorted(ALGORITHMS),
+                        help="gauss-seidel (default: no added delay) or jacobi (one sample of delay)")
+    parser.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                        dest="overrides", help="set a parameter; repeatable")
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text} is not a positive integer")
+    return value
+
+
+def _options(arguments: argparse.Namespace) -> RunOptions:
+    return RunOptions(step_size=arguments.step, stop_time=arguments.stop, algorithm=arguments.algorithm,
+                      overrides=tuple(parse_override(text) for text in arguments.overrides))
+
+
+def parse_override(text: str) -> Override:
+    """``INSTANCE.PARAM=VALUE`` as an Override; SspError when it has another shape."""
+    target, equals, value = text.partition("=")
+    component, dot, name = target.partition(".")
+    if not (equals and dot and component and name):
+        raise SspError([Problem(f"--set {text}", "expected INSTANCE.PARAM=VALUE")])
+    return Override(component=component, name=name, text=value)
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    with tempfile.TemporaryDirectory(prefix="master-") as workdir:
+        plan = prepare(arguments.scenario, Path(workdir), _options(arguments))
+        out = arguments.out or Path("results") / plan.description.name
+        outcome = _run_with_outputs(plan, out, arguments)
+    print(f"{plan.description.name}: {outcome.status}: {outcome.message} -> {out}")
+    if outcome.status != COMPLETED:
+        print(f"master: {outcome.message}", file=sys.stderr)
+    return EXIT_OF_STATUS[outcome.status]
+
+
+def _run_with_outputs(plan: RunPlan, out: Path, arguments: argparse.Namespace) -> Outcome:
+    out.mkdir(parents=True, exist_ok=True)
+    csv = CsvWriter(out / RESULTS_FILE, arguments.output, arguments.every)
+    observers = [csv, Progress(quiet=arguments.quiet)]
+    if arguments.plot:
+        observers.append(PlotWriter(out, arguments.plot, arguments.every))
+    observers.append(SummaryWriter(out / SUMMARY_FILE, observers))
+    handler = logging.FileHandler(out / FMU_LOG_FILE, mode="w", encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(levelname)s %(message)s"))
+    FMU_LOGGER.addHandler(handler)
+    FMU_LOGGER.setLevel(logging.INFO)
+    FMU_LOGGER.propagate = False
+    try:
+        return run(plan, observers)
+    finally:
+        FMU_LOGGER.removeHandler(handler)
+        handler.close()
+
+
+def _validate(arguments: argparse.Namespace) -> int:
+    with tempfile.TemporaryDirectory(prefix="master-") as workdir:
+        try:
+            plan = prepare(arguments.scenario, Path(workdir), _options(arguments))
+        except SspError as error:
+            for problem in error.problems:
+                print(problem)
+            raise
+    experiment = plan.experiment
+    print(f"{plan.description.name}: valid; {len(plan.order)} components, {len(plan.couplings)} "
+          f"connections, {experiment.steps} steps of {experiment.step_size} s with "
+          f"{experiment.algorithm} in the order {' -> '.join(plan.order)}")
+    return EXIT_OK
+
+
+def _info(arguments: argparse.Namespace) -> int:
+    with tempfile.TemporaryDirectory(prefix="master-") as workdir:
+        description = read_scenario(arguments.scenario, Path(workdir))
+    print(f"system {description.name}")
+    print("components:")
+    for component in description.components:
+        print(f"  {component.name}: {component.source} ({len(component.connectors)} connectors)")
+    print("connections:")
+    for connection in description.connections:
+        transform = "" if (connection.factor, connection.offset) == (1.0, 0.0) else \
+            f" (x {connection.factor!r} + {connection.offset!r})"
+        print(f"  {connection.start} -> {connection.end}{transform}")
+    print("parameters:")
+    for parameter in description.parameters:
+        print(f"  {parameter.component}.{parameter.name} = {parameter.value!r} ({parameter.location})")
+    step = description.step
+    print(f"experiment: start {description.start_time!r} s, stop {description.stop_time!r} s, "
+          f"step {step.step_size if step else None!r} s, algorithm {step.algorithm if step else None}")
+    return EXIT_OK
+
+
+def _build(arguments: argparse.Namespace) -> int:
+    from .build import build_fmus  # written with the FMU build (foundation issue)
+    from .pack import pack_scenarios
+    repo = arguments.repo.resolve()
+    fmus = build_fmus(repo, repo / "build" / "fmus")
+    packed = pack_scenarios(repo / "ssp", repo / "build" / "fmus", repo / "build" / "ssp")
+    for path in [*fmus, *packed]:
+        print(path)
+    return EXIT_OK

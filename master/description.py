@@ -1,0 +1,88 @@
+"""The system read from an SSP, as frozen dataclasses (nothing here touches an FMU)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+ParameterValue = float | int | bool | str
+
+
+@dataclass(frozen=True)
+class Connector:
+    """An SSD connector of a component: `kind` is input/output/parameter/...; `type` the
+    ssc type element's local name (Real, Integer, ...) or None when the SSD omits it."""
+
+    name: str
+    kind: str
+    type: str | None
+    location: str
+
+
+@dataclass(frozen=True)
+class Component:
+    """One FMU instance: `source` as written in the SSD, `fmu_path` where it was found."""
+
+    name: str
+    source: str
+    fmu_path: Path
+    connectors: tuple[Connector, ...]
+    location: str
+
+
+@dataclass(frozen=True)
+class Connection:
+    """start.connector -> end.connector, the end receiving factor * start + offset."""
+
+    start_element: str
+    start_connector: str
+    end_element: str
+    end_connector: str
+    factor: float
+    offset: float
+    location: str
+
+    @property
+    def start(self) -> str:
+        return f"{self.start_element}.{self.start_connector}"
+
+    @property
+    def end(self) -> str:
+        return f"{self.end_element}.{self.end_connector}"
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A value bound to `component`'s variable `name`; `type` is Real/Integer/Boolean/String."""
+
+    component: str
+    name: str
+    type: str
+    value: ParameterValue
+    location: str
+
+
+@dataclass(frozen=True)
+class StepSetting:
+    """A fixed communication step (s) read from an annotation, and the algorithm it names."""
+
+    step_size: float
+    algorithm: str | None
+    location: str
+
+
+@dataclass(frozen=True)
+class SystemDescription:
+    """A whole scenario. `start_time`/`stop_time` (s) come from ssd:DefaultExperiment."""
+
+    name: str
+    root: Path
+    components: tuple[Component, ...]
+    connections: tuple[Connection, ...]
+    parameters: tuple[Parameter, ...]
+    start_time: float
+    stop_time: float | None
+    step: StepSetting | None
+
+    def component(self, name: str) -> Component | None:
+        """The component called `name`, or None."""
+        return next((c for c in self.components if c.name == name), None)

@@ -1,0 +1,279 @@
+"""The fixed-step co-simulation on FMPy's FMU2Slave.
+
+Call sequence per instance: instantiate, setupExperiment(t0, t_n), set parameters,
+enterInitializationMode, initial exchange of outputs (in stepping order), exitInitialization,
+then for k = 0 .. n-1 the algorithm's step from t_k = t0 + k*T, then terminate, and
+freeInstance always, also after a failure. A call that returns Discard, Error or Fatal
+ends the run cleanly: the instances that may still be terminated are, all are freed, the
+observers see the outcome, and the FMU's own log messages are quoted in the message.
+"""
+from __future__ import annotations
+
+import ctypes
+import logging
+import time as clock
+from collections import defaultdict
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2Real, fmi2ValueReference)
+from fmpy.logging import addLoggerProxy
+
+from .algorithms import Algorithm, algorithm_named
+from .errors import FmuStatusError
+from .observers import Observer
+from .plan import Coupling, RunPlan
+
+STATUS_LABELS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+FMU_LOGGER = logging.getLogger("master.fmu")
+
+COMPLETED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, INTERRUPTED = (
+    "completed", "stopped by FMU", "stopped by observer", "interrupted")
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How a run ended. `time` (s) is the last time with a complete row; `wall_time_s` the
+    run's wall time, `fmu_time_s` the wall time spent inside each instance's FMI calls."""
+
+    status: str
+    time: float
+    message: str
+    steps: int
+    wall_time_s: float
+    fmu_time_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def master_time_s(self) -> float:
+        """Wall time not spent inside FMI calls (s): the master's own overhead."""
+        return self.wall_time_s - sum(self.fmu_time_s.values())
+
+    def as_dict(self) -> dict:
+        return asdict(self) | {"master_time_s": self.master_time_s}
+
+
+class FmuLog:
+    """The logger callback of every instance: keeps what each FMU said since it was last
+    asked, and forwards it to the ``master.fmu`` Python logger."""
+
+    def __init__(self):
+        self._pending: dict[str, list[str]] = defaultdict(list)
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self.callbacks.freeMemory = defaultCallbacks.freeMemory
+        addLoggerProxy(ctypes.byref(self.callbacks))
+
+    def _log(self, _environment, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+        name = (instance or b"?").decode("utf-8", "replace")
+        text = " ".join((message or b"").decode("utf-8", "replace").split())
+        label = STATUS_LABELS[status] if 0 <= status < len(STATUS_LABELS) else str(status)
+        FMU_LOGGER.log(logging.WARNING if status > 0 else logging.INFO, "%s [%s] %s", name, label, text)
+        if status > 0:
+            self._pending[name].append(text)
+
+    def take(self, instance: str) -> tuple[str, ...]:
+        """Warnings and errors `instance` logged since the last take."""
+        return tuple(self._pending.pop(instance, []))
+
+
+class Instance:
+    """One FMU instance, with precomputed value-reference arrays for the exchange and the
+    wall time (ns) spent inside its FMI calls."""
+
+    def __init__(self, name: str, plan: RunPlan, slot_of: dict[str, int], log: FmuLog):
+        fmu = plan.fmus[name]
+        self.name, self._log, self.fmu_ns = name, log, 0
+        self.state = "created"  # created, instantiated, failed, terminated
+        self.time = plan.experiment.start_time
+        try:
+            self._fmu = FMU2Slave(guid=fmu.guid, unzipDirectory=str(fmu.unzip_dir),
+                                  modelIdentifier=fmu.model_identifier, instanceName=name)
+        except OSError as error:
+            raise FmuStatusError(name, "loading its binary", self.time, "Error", (str(error),)) from error
+        inputs = [c for c in plan.couplings if c.connection.end_element == name]
+        self._input_vrs, self._input_values = _arrays([c.end.value_reference for c in inputs])
+        self._sources = np.array([slot_of[c.connection.start] for c in inputs], dtype=np.intp)
+        self._factors = np.array([c.connection.factor for c in inputs])
+        self._offsets = np.array([c.connection.offset for c in inputs])
+        recorded = plan.recorded[name]
+        self._read_vrs, self._read_values = _arrays([v.value_reference for v in recorded])
+        first = slot_of[f"{name}.{recorded[0].name}"] if recorded else 0
+        self._slots = slice(first, first + len(recorded))
+
+    # ------------------------------------------------------------------ life cycle
+    def instantiate(self) -> None:
+        self._call("fmi2Instantiate", self._instantiate)
+        self.state = "instantiated"
+
+    def _instantiate(self) -> None:
+        try:
+            self._fmu.instantiate(callbacks=self._log.callbacks, loggingOn=True)
+        except Exception as error:  # FMPy raises bare Exception when instantiation fails
+            raise FMICallException("fmi2Instantiate", 3) from error
+
+    def setup(self, start_time: float, stop_time: float) -> None:
+        self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start_time, stop_time)
+
+    def set_parameter(self, value_reference: int, value_type: str, value) -> None:
+        setter = {"Real": self._fmu.setReal, "Integer": self._fmu.setInteger,
+                  "Boolean": self._fmu.setBoolean, "String": self._fmu.setString}[value_type]
+        converted = float(value) if value_type == "Real" else value
+        self._call(f"fmi2Set{value_type}", setter, [value_reference], [converted])
+
+    def enter_initialization(self) -> None:
+        self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+
+    def exit_initialization(self) -> None:
+        self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+
+    def terminate(self) -> None:
+        self._call("fmi2Terminate", self._fmu.terminate)
+        self.state = "terminated"
+
+    def free(self) -> None:
+        """freeInstance if it was instantiated (else just unload the library)."""
+        started = clock.perf_counter_ns()
+        if self.state == "created":
+            self._fmu.freeLibrary()
+        else:
+            self._fmu.freeInstance()
+        self.fmu_ns += clock.perf_counter_ns() - started
+
+    # ------------------------------------------------------------------ exchange (Stepper)
+    def set_inputs(self, values: np.ndarray) -> None:
+        if len(self._sources):
+            self._input_values[:] = values[self._sources] * self._factors + self._offsets
+            self._call("fmi2SetReal", self._fmu.fmi2SetReal, self._fmu.component, self._input_vrs,
+                       len(self._sources), self._input_values.ctypes.data_as(ctypes.POINTER(fmi2Real)))
+
+    def do_step(self, time: float, step_size: float) -> None:
+        self.time = time
+        self._call("fmi2DoStep", self._fmu.fmi2DoStep, self._fmu.component, time, step_size, 1)
+
+    def read(self, values: np.ndarray) -> None:
+        count = self._slots.stop - self._slots.start
+        if count:
+            self._call("fmi2GetReal", self._fmu.fmi2GetReal, self._fmu.component, self._read_vrs,
+                       count, self._read_values.ctypes.data_as(ctypes.POINTER(fmi2Real)))
+            values[self._slots] = self._read_values
+
+    def _call(self, call: str, function: Callable, *arguments) -> None:
+        started = clock.perf_counter_ns()
+        try:
+            function(*arguments)
+        except FMICallException as error:
+            self.state = "failed" if error.status >= 3 else self.state
+            label = STATUS_LABELS[error.status] if 0 <= error.status < len(STATUS_LABELS) else str(error.status)
+            raise FmuStatusError(self.name, call, self.time, label, self._log.take(self.name)) from error
+        finally:
+            self.fmu_ns += clock.perf_counter_ns() - started
+
+
+def _arrays(value_references: Sequence[int]):
+    """A ctypes array of the value references and a float64 numpy buffer of the same length."""
+    return (fmi2ValueReference * len(value_references))(*value_references), np.zeros(len(value_references))
+
+
+def slots(plan: RunPlan) -> dict[str, int]:
+    """Index of each ``instance.variable`` in the value vector."""
+    return {name: index for index, name in enumerate(plan.variables)}
+
+
+def run(plan: RunPlan, observers: Sequence[Observer] = ()) -> Outcome:
+    """Run the plan to its stop time (or until an FMU fails, an observer asks to stop, or
+    the user interrupts) and return how it ended; every observer sees on_end."""
+    started = clock.perf_counter()
+    experiment = plan.experiment
+    for observer in observers:
+        observer.on_start(plan.description, plan.variables, experiment)
+    log = FmuLog()
+    slot_of = slots(plan)
+    instances: list[Instance] = []
+    values = np.zeros(len(slot_of))
+    progress = _Progress(experiment.start_time)
+    try:
+        instances.extend(Instance(name, plan, slot_of, log) for name in plan.order)
+        status, message = _simulate(plan, algorithm_named(experiment.algorithm), instances, values,
+                                    observers, progress)
+    except FmuStatusError as error:
+        status, message = STOPPED_BY_FMU, str(error)
+    except KeyboardInterrupt:
+        status, message = INTERRUPTED, f"interrupted by the user at t={progress.time!r} s"
+    finally:
+        cleanup_problem = _shut_down(instances)
+    if cleanup_problem and status == COMPLETED:
+        status, message = STOPPED_BY_FMU, cleanup_problem
+    outcome = Outcome(status=status, time=progress.time, message=message, steps=progress.steps,
+                      wall_time_s=clock.perf_counter() - started,
+                      fmu_time_s={i.name: i.fmu_ns * 1e-9 for i in instances})
+    for observer in observers:
+        observer.on_end(outcome)
+    return outcome
+
+
+@dataclass
+class _Progress:
+    """The last time (s) with a complete row, and the number of steps taken."""
+
+    time: float
+    steps: int = 0
+
+
+def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], values: np.ndarray,
+              observers: Sequence[Observer], progress: _Progress) -> tuple[str, str]:
+    experiment = plan.experiment
+    _initialize(plan, algorithm, instances, values, experiment.time(experiment.steps))
+    reason = _notify(observers, experiment.start_time, values)
+    for k in range(experiment.steps):
+        if reason:
+            return STOPPED_BY_OBSERVER, reason
+        algorithm.step(instances, experiment.time(k), experiment.step_size, values)
+        progress.time, progress.steps = experiment.time(k + 1), k + 1
+        reason = _notify(observers, progress.time, values)
+    if reason:
+        return STOPPED_BY_OBSERVER, reason
+    return COMPLETED, f"reached t={progress.time!r} s after {progress.steps} steps"
+
+
+def _initialize(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], values: np.ndarray,
+                end_time: float) -> None:
+    by_name = {instance.name: instance for instance in instances}
+    for instance in instances:
+        instance.instantiate()
+        instance.setup(plan.experiment.start_time, end_time)
+    for parameter in plan.parameters:
+        variable = plan.fmus[parameter.component].variables[parameter.name]
+        by_name[parameter.component].set_parameter(variable.value_reference, variable.type, parameter.value)
+    for instance in instances:
+        instance.enter_initialization()
+    for instance in instances:
+        instance.read(values)
+    algorithm.initial_exchange(instances, values)
+    for instance in instances:
+        instance.exit_initialization()
+    for instance in instances:
+        instance.read(values)
+
+
+def _notify(observers: Sequence[Observer], time: float, values: np.ndarray) -> str | None:
+    """Hand the row to every observer; the first stop reason, if any, is returned."""
+    reasons = [observer.on_step(time, values) for observer in observers]
+    return next((reason for reason in reasons if reason), None)
+
+
+def _shut_down(instances: list[Instance]) -> str | None:
+    """Terminate what may still be terminated, free everything; the first failure's text."""
+    problem = None
+    for instance in instances:
+        if instance.state == "instantiated":
+            try:
+                instance.terminate()
+            except FmuStatusError as error:
+                problem = problem or str(error)
+    for instance in instances:
+        instance.free()
+    return problem

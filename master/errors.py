@@ -1,0 +1,44 @@
+"""The master's own exceptions. The CLI maps them to exit codes; nothing else does."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+class MasterError(Exception):
+    """Base of every error the master reports on purpose."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with the input, and where it is (``file:line`` or an option name)."""
+
+    location: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.location}: {self.message}"
+
+
+class SspError(MasterError):
+    """The scenario (SSP archive or folder, options) cannot be run; lists every problem found."""
+
+    def __init__(self, problems: list[Problem] | tuple[Problem, ...]):
+        self.problems = tuple(problems)
+        count = len(self.problems)
+        head = f"{count} problem{'s' if count != 1 else ''}: "
+        super().__init__(head + "; ".join(map(str, self.problems)))
+
+
+class FmuStatusError(MasterError):
+    """An FMI call returned Discard, Error or Fatal (or the FMU could not be loaded).
+
+    `instance` is the component name, `call` the FMI function, `time` the communication
+    point (s) of the call, `status` the FMI status label and `messages` what the FMU logged.
+    """
+
+    def __init__(self, instance: str, call: str, time: float, status: str,
+                 messages: tuple[str, ...] = ()):
+        self.instance, self.call, self.time, self.status = instance, call, time, status
+        self.messages = tuple(messages)
+        said = f": {' | '.join(self.messages)}" if self.messages else ""
+        super().__init__(f"{instance}: {call} returned {status} at t={time!r} s{said}")

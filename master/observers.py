@@ -1,0 +1,259 @@
+"""Observers of a run: the engine hands each of them every row and the outcome.
+
+Interface (subclass Observer, override what you need):
+* ``on_start(system, variables, experiment)`` before any FMU is instantiated: the
+  SystemDescription, the names ``instance.variable`` of the value vector, and the
+  Experiment (start, stop, step (s), steps, algorithm);
+* ``on_step(time, values) -> str | None`` for the row after initialization (t0) and after
+  each full step (t_k+1); `values` is the engine's vector (read it, do not keep or change
+  it). Returning a non-empty string asks the master to stop cleanly after this row, the
+  string being the reason ("stopped by observer");
+* ``on_end(outcome)`` once, however the run ended;
+* ``metrics() -> dict`` what the observer measured; SummaryWriter merges these into
+  summary.json under "metrics", keyed by the observer's `name`.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import sys
+import time as clock
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .errors import Problem, SspError
+
+if TYPE_CHECKING:
+    from .description import SystemDescription
+    from .engine import Outcome
+    from .plan import Experiment
+
+FLUSH_SECONDS = 0.25
+
+
+class Observer:
+    """No-op base; see the module docstring for the protocol."""
+
+    name = "observer"
+
+    def on_start(self, system: SystemDescription, variables: Sequence[str], experiment: Experiment) -> None:
+        """Called once before instantiation."""
+
+    def on_step(self, time: float, values: np.ndarray) -> str | None:
+        """Called with each row; return a reason to stop the run cleanly."""
+        return None
+
+    def on_end(self, outcome: Outcome) -> None:
+        """Called once at the end."""
+
+    def metrics(self) -> dict:
+        """What this observer measured, for summary.json."""
+        return {}
+
+
+def select_columns(variables: Sequence[str], patterns: Sequence[str], option: str) -> list[int]:
+    """Indices of the variables matching any pattern (``*`` and ``?`` are wildcards, and a
+    vector name such as ``plant.q`` matches its elements ``plant.q[1]`` ...), in value-vector
+    order. All variables when `patterns` is empty; SspError for a pattern that matches nothing."""
+    if not patterns:
+        return list(range(len(variables)))
+    expressions = [(pattern, _pattern_expression(pattern)) for pattern in patterns]
+    unmatched = [p for p, e in expressions if not any(e.fullmatch(v) for v in variables)]
+    if unmatched:
+        raise SspError([Problem(f"{option} {p}", "matches no variable") for p in unmatched])
+    return [i for i, v in enumerate(variables) if any(e.fullmatch(v) for _, e in expressions)]
+
+
+def _pattern_expression(pattern: str) -> re.Pattern:
+    body = "".join({"*": ".*", "?": "."}.get(char, re.escape(char)) for char in pattern)
+    return re.compile(body + r"(\[\d+\])?")
+
+
+class CsvWriter(Observer):
+    """Streams rows to `path`: ``"time"`` then the selected ``"instance.variable"`` columns
+    (FMPy's format: quoted header, one row per line), every `every`-th row plus the last one.
+    Complete lines are flushed at least every FLUSH_SECONDS, so a failed run leaves a
+    readable file."""
+
+    name = "csv"
+
+    def __init__(self, path: Path, patterns: Sequence[str] = (), every: int = 1):
+        self.path, self.patterns, self.every = path, tuple(patterns), max(1, every)
+        self._columns: list[int] = []
+        self._pending: list[str] = []
+        self._row = 0
+        self._last_line: str | None = None
+        self._flushed_at = 0.0
+        self._file = None
+        self.rows_written = 0
+
+    def on_start(self, system, variables, experiment):
+        self._columns = select_columns(variables, self.patterns, "--output")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "w", encoding="utf-8", newline="\n")
+        names = ["time"] + [variables[i] for i in self._columns]
+        self._file.write(",".join(f'"{name}"' for name in names) + "\n")
+        self._file.flush()
+
+    def on_step(self, time, values):
+        line = ",".join(map(repr, [time, *values[self._columns].tolist()]))
+        if self._row % self.every == 0:
+            self._pending.append(line)
+            self._last_line = None
+        else:
+            self._last_line = line
+        self._row += 1
+        if clock.monotonic() - self._flushed_at > FLUSH_SECONDS:
+            self._flush()
+        return None
+
+    def on_end(self, outcome):
+        if self._file is None:
+            return
+        if self._last_line is not None:
+            self._pending.append(self._last_line)
+        self._flush()
+        self._file.close()
+
+    def _flush(self) -> None:
+        if self._pending:
+            self._file.write("\n".join(self._pending) + "\n")
+            self.rows_written += len(self._pending)
+            self._pending.clear()
+        self._file.flush()
+        self._flushed_at = clock.monotonic()
+
+    def metrics(self):
+        return {"file": self.path.name, "rows": self.rows_written, "columns": len(self._columns) + 1}
+
+
+class Progress(Observer):
+    """A tqdm bar on stderr, shown only when stderr is a terminal and not `quiet`."""
+
+    name = "progress"
+    UPDATE_EVERY = 256
+
+    def __init__(self, quiet: bool = False):
+        self.enabled = not quiet and sys.stderr.isatty()
+        self._bar = None
+        self._count = 0
+
+    def on_start(self, system, variables, experiment):
+        if self.enabled:
+            from tqdm import tqdm
+            self._bar = tqdm(total=experiment.steps, unit="step", file=sys.stderr, mininterval=0.5,
+                             desc=system.name, leave=False)
+
+    def on_step(self, time, values):
+        self._count += 1
+        if self._bar is not None and self._count % self.UPDATE_EVERY == 0:
+            self._bar.update(self.UPDATE_EVERY)
+        return None
+
+    def on_end(self, outcome):
+        if self._bar is not None:
+            self._bar.close()
+
+
+class PlotWriter(Observer):
+    """Keeps the variables matching each pattern and draws one PNG per pattern at the end
+    (matplotlib, Agg backend): plot_<n>.png in `folder`, value against time (s)."""
+
+    name = "plots"
+
+    def __init__(self, folder: Path, patterns: Sequence[str], every: int = 1):
+        self.folder, self.patterns, self.every = folder, tuple(patterns), max(1, every)
+        self._groups: list[list[int]] = []
+        self._names: Sequence[str] = ()
+        self._times: list[float] = []
+        self._rows: list[np.ndarray] = []
+        self._count = 0
+        self.files: list[str] = []
+
+    def on_start(self, system, variables, experiment):
+        self._groups = [select_columns(variables, [pattern], "--plot") for pattern in self.patterns]
+        self._names = variables
+        self._wanted = sorted({i for group in self._groups for i in group})
+
+    def on_step(self, time, values):
+        if self._count % self.every == 0:
+            self._times.append(time)
+            self._rows.append(values[self._wanted].copy())
+        self._count += 1
+        return None
+
+    def on_end(self, outcome):
+        if not self._rows:
+            return
+        import matplotlib
+        matplotlib.use("Agg")
+        from matplotlib.figure import Figure
+        table = np.array(self._rows)
+        position = {index: column for column, index in enumerate(self._wanted)}
+        for number, (pattern, group) in enumerate(zip(self.patterns, self._groups), start=1):
+            figure = Figure(figsize=(8, 4.5), layout="constrained")
+            axes = figure.add_subplot()
+            for index in group:
+                axes.plot(self._times, table[:, position[index]], label=self._names[index])
+            axes.set_xlabel("time (s)")
+            axes.set_title(f"{pattern} ({outcome.status})")
+            if len(group) <= 12:
+                axes.legend(fontsize="small")
+            self.folder.mkdir(parents=True, exist_ok=True)
+            file_name = f"plot_{number}.png"
+            figure.savefig(self.folder / file_name, dpi=110)
+            self.files.append(file_name)
+
+    def metrics(self):
+        return {"files": self.files}
+
+
+class SummaryWriter(Observer):
+    """Writes summary.json at the end: the outcome, the experiment, and the metrics of the
+    given observers under "metrics" (by observer name). Written atomically."""
+
+    name = "summary"
+
+    def __init__(self, path: Path, sources: Sequence[Observer] = ()):
+        self.path, self.sources = path, tuple(sources)
+        self._experiment = None
+        self._system = None
+
+    def on_start(self, system, variables, experiment):
+        self._system, self._experiment = system.name, experiment
+
+    def on_end(self, outcome):
+        summary = {
+            "scenario": self._system,
+            **outcome.as_dict(),
+            "start_time": self._experiment.start_time,
+            "stop_time": self._experiment.stop_time,
+            "step_size": self._experiment.step_size,
+            "algorithm": self._experiment.algorithm,
+            "planned_steps": self._experiment.steps,
+            "metrics": {source.name: source.metrics() for source in self.sources},
+        }
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        temporary = self.path.with_suffix(".json.tmp")
+        temporary.write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n",
+                             encoding="utf-8")
+        os.replace(temporary, self.path)
+
+
+def json_safe(value):
+    """`value` with numpy scalars and arrays made plain and non-finite floats written as text
+    ("nan", "inf"), so that summary.json is strict JSON."""
+    if isinstance(value, dict):
+        return {str(key): json_safe(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [json_safe(item) for item in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)
+    return value

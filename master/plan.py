@@ -1,0 +1,286 @@
+"""From a scenario path and the command-line choices to a validated RunPlan.
+
+Everything is checked before any FMU is instantiated, and every problem is reported at
+once (SspError): the SSP structure, each connection and parameter against the FMUs'
+model descriptions, the experiment (start, stop, step) and the algebraic loops.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .algorithms import ALGORITHMS, AlgebraicLoopError, Edge, algorithm_named
+from .description import Connection, Parameter, SystemDescription
+from .errors import Problem, SspError
+from .fmus import FmuInterface, Variable, load_fmu
+from .ssp import open_scenario, parse_value, read_system
+
+DEFAULT_ALGORITHM = "gauss-seidel"
+CAUSALITY_OF_KIND = {"input": "input", "output": "output", "parameter": "parameter",
+                     "calculatedParameter": "calculatedParameter"}
+
+
+@dataclass(frozen=True)
+class Override:
+    """A --set INSTANCE.PARAM=VALUE, the value still text until the FMU gives its type."""
+
+    component: str
+    name: str
+    text: str
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Command-line choices; None means: take it from the SSP."""
+
+    step_size: float | None = None
+    stop_time: float | None = None
+    algorithm: str | None = None
+    overrides: tuple[Override, ...] = ()
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """A validated connection: the value references of both ends."""
+
+    connection: Connection
+    start: Variable
+    end: Variable
+    sampled: bool
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """The resolved time grid (s): t_k = start_time + k * step_size, k = 0 .. steps."""
+
+    start_time: float
+    stop_time: float
+    step_size: float
+    steps: int
+    algorithm: str
+
+    def time(self, k: int) -> float:
+        """Communication point t_k (s), from the integer counter k."""
+        return self.start_time + k * self.step_size
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """All a run needs: the system, its FMUs, the couplings, the parameters and the grid."""
+
+    description: SystemDescription
+    fmus: dict[str, FmuInterface]
+    couplings: tuple[Coupling, ...]
+    parameters: tuple[Parameter, ...]
+    experiment: Experiment
+    order: tuple[str, ...]
+    recorded: dict[str, tuple[Variable, ...]] = field(default_factory=dict)
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        """Names ``instance.variable`` of the value vector, in order."""
+        return tuple(f"{name}.{v.name}" for name in self.order for v in self.recorded[name])
+
+
+def read_scenario(scenario: Path, workdir: Path) -> SystemDescription:
+    """Open (unpack into `workdir` if an archive) and read the scenario's SSD."""
+    root = open_scenario(scenario, workdir)
+    name = scenario.stem if scenario.is_file() else scenario.resolve().name
+    return read_system(root, name)
+
+
+def prepare(scenario: Path, workdir: Path, options: RunOptions) -> RunPlan:
+    """Read, unpack and validate everything; raise SspError listing every problem."""
+    description = read_scenario(scenario, workdir)
+    fmus, problems = _load_fmus(description, workdir)
+    couplings = _couplings(description, fmus, problems)
+    parameters = _parameters(description, fmus, options.overrides, problems)
+    experiment = _experiment(description, options, problems)
+    order = _order(description, fmus, couplings, experiment, problems)
+    if problems:
+        raise SspError(problems)
+    recorded = {name: _recorded_variables(fmus[name]) for name in order}
+    return RunPlan(description=description, fmus=fmus, couplings=couplings, parameters=parameters,
+                   experiment=experiment, order=order, recorded=recorded)
+
+
+def _load_fmus(description: SystemDescription, workdir: Path) -> tuple[dict[str, FmuInterface], list[Problem]]:
+    fmus, problems = {}, []
+    for index, component in enumerate(description.components):
+        if not component.fmu_path.is_file():
+            continue  # already reported by the reader
+        try:
+            fmus[component.name] = load_fmu(component.fmu_path, component.source,
+                                            workdir / "fmus" / f"{index}_{component.name}")
+        except SspError as error:
+            problems.extend(error.problems)
+    for component in description.components:
+        if component.name in fmus:
+            problems.extend(_connector_problems(component, fmus[component.name]))
+    return fmus, problems
+
+
+def _connector_problems(component, fmu: FmuInterface) -> list[Problem]:
+    problems = []
+    for connector in component.connectors:
+        variable = fmu.variables.get(connector.name)
+        if variable is None:
+            problems.append(Problem(connector.location,
+                                    f"{component.name}: the FMU has no variable {connector.name!r}"))
+            continue
+        causality = CAUSALITY_OF_KIND.get(connector.kind, variable.causality)
+        if causality != variable.causality:
+            problems.append(Problem(connector.location, f"{component.name}.{connector.name}: connector "
+                                    f"kind {connector.kind} but the FMU says {variable.causality}"))
+        if connector.type is not None and connector.type != variable.type:
+            problems.append(Problem(connector.location, f"{component.name}.{connector.name}: connector "
+                                    f"type {connector.type} but the FMU says {variable.type}"))
+    return problems
+
+
+def _couplings(description: SystemDescription, fmus: dict[str, FmuInterface],
+               problems: list[Problem]) -> tuple[Coupling, ...]:
+    couplings = []
+    drivers = Counter(c.end for c in description.connections)
+    for connection in description.connections:
+        if drivers[connection.end] > 1:
+            problems.append(Problem(connection.location,
+                                    f"input {connection.end} is driven by {drivers[connection.end]} connections"))
+        start = _connection_end(description, fmus, connection, "start", "output", problems)
+        end = _connection_end(description, fmus, connection, "end", "input", problems)
+        if start is None or end is None:
+            continue
+        if start.type != "Real" or end.type != "Real":
+            problems.append(Problem(connection.location, f"{connection.start} -> {connection.end}: only "
+                                    f"Real connections are supported (found {start.type} -> {end.type})"))
+            continue
+        source = fmus[connection.start_element]
+        couplings.append(Coupling(connection=connection, start=start, end=end,
+                                  sampled=start.feedthrough or not source.has_inputs))
+    return tuple(couplings)
+
+
+def _connection_end(description: SystemDescription, fmus: dict[str, FmuInterface],
+                    connection: Connection, side: str, causality: str,
+                    problems: list[Problem]) -> Variable | None:
+    element = getattr(connection, f"{side}_element")
+    connector = getattr(connection, f"{side}_connector")
+    component = description.component(element)
+    if component is None:
+        problems.append(Problem(connection.location, f"{side}Element {element!r}: unknown component"))
+        return None
+    if connector not in {c.name for c in component.connectors}:
+        problems.append(Problem(connection.location,
+                                f"{side}Connector {element}.{connector}: not a connector of {element}"))
+        return None
+    if element not in fmus:
+        return None
+    variable = fmus[element].variables.get(connector)
+    if variable is None:
+        return None  # reported with the connector
+    if variable.causality != causality:
+        problems.append(Problem(connection.location, f"{element}.{connector} is {variable.causality}, "
+                                f"a connection {side} must be an {causality}"))
+        return None
+    return variable
+
+
+def _parameters(description: SystemDescription, fmus: dict[str, FmuInterface],
+                overrides: tuple[Override, ...], problems: list[Problem]) -> tuple[Parameter, ...]:
+    """SSD/SSV parameters checked against the FMUs, then the --set overrides (which win)."""
+    checked = {}
+    for parameter in description.parameters:
+        if _is_settable_parameter(description, fmus, parameter.component, parameter.name,
+                              parameter.location, problems):
+            variable = fmus[parameter.component].variables[parameter.name]
+            if parameter.type != variable.type and not (parameter.type == "Integer" and variable.type == "Real"):
+                problems.append(Problem(parameter.location, f"{parameter.component}.{parameter.name} is "
+                                        f"{variable.type}, the value is {parameter.type}"))
+            checked[parameter.component, parameter.name] = parameter
+    for override in overrides:
+        location = f"--set {override.component}.{override.name}"
+        if _is_settable_parameter(description, fmus, override.component, override.name, location, problems):
+            variable = fmus[override.component].variables[override.name]
+            try:
+                value = parse_value(variable.type, override.text)
+            except ValueError as error:
+                problems.append(Problem(location, str(error)))
+                continue
+            checked[override.component, override.name] = Parameter(
+                component=override.component, name=override.name, type=variable.type,
+                value=value, location=location)
+    return tuple(checked.values())
+
+
+def _is_settable_parameter(description, fmus, component: str, name: str, location: str,
+                       problems: list[Problem]) -> bool:
+    """True when component.name is an FMU parameter that can be set; else records why not."""
+    if description.component(component) is None:
+        problems.append(Problem(location, f"{component!r}: unknown component"))
+        return False
+    if component not in fmus:
+        return False
+    variable = fmus[component].variables.get(name)
+    if variable is None:
+        problems.append(Problem(location, f"{component}: the FMU has no variable {name!r}"))
+        return False
+    if variable.causality != "parameter" or variable.variability == "constant":
+        problems.append(Problem(location, f"{component}.{name} is {variable.causality} "
+                                f"({variable.variability}), not a parameter that can be set"))
+        return False
+    return True
+
+
+def _experiment(description: SystemDescription, options: RunOptions,
+                problems: list[Problem]) -> Experiment:
+    step_setting = description.step
+    step = options.step_size if options.step_size is not None else (
+        step_setting.step_size if step_setting is not None else None)
+    stop = options.stop_time if options.stop_time is not None else description.stop_time
+    algorithm = options.algorithm or (step_setting.algorithm if step_setting else None) or DEFAULT_ALGORITHM
+    start = description.start_time
+    if algorithm not in ALGORITHMS:
+        problems.append(Problem("--algorithm", f"{algorithm!r} is not one of {', '.join(ALGORITHMS)}"))
+    if step is None:
+        problems.append(Problem("step size", "none given: use --step or the org.fsr-cosim.master "
+                                "(or OSP) annotation"))
+    elif not math.isfinite(step) or step <= 0:
+        problems.append(Problem("step size", f"{step!r} must be a finite number > 0"))
+    if stop is None:
+        problems.append(Problem("stop time", "none given: use --stop or DefaultExperiment stopTime"))
+    elif not math.isfinite(stop) or not stop > start:
+        problems.append(Problem("stop time", f"{stop!r} must be finite and > start time {start!r}"))
+    if problems or step is None or stop is None:
+        return Experiment(start, start, 1.0, 0, algorithm)
+    return Experiment(start_time=start, stop_time=stop, step_size=step,
+                      steps=step_count(start, stop, step), algorithm=algorithm)
+
+
+def step_count(start: float, stop: float, step: float) -> int:
+    """Number of steps n such that start + n*step reaches stop (s), within 1e-9 relative."""
+    ratio = (stop - start) / step
+    nearest = round(ratio)
+    return nearest if math.isclose(ratio, nearest, rel_tol=1e-9) else math.ceil(ratio)
+
+
+def _order(description: SystemDescription, fmus: dict[str, FmuInterface],
+           couplings: tuple[Coupling, ...], experiment: Experiment,
+           problems: list[Problem]) -> tuple[str, ...]:
+    names = [c.name for c in description.components]
+    edges = [Edge(c.connection.start_element, c.connection.end_element, c.sampled) for c in couplings]
+    if experiment.algorithm not in ALGORITHMS:
+        return tuple(names)
+    try:
+        return algorithm_named(experiment.algorithm).order(names, edges)
+    except AlgebraicLoopError as error:
+        problems.append(Problem("connections", f"{error}; use --algorithm jacobi or break the loop"))
+        return tuple(names)
+
+
+def _recorded_variables(fmu: FmuInterface) -> tuple[Variable, ...]:
+    """The Real outputs and inputs of an FMU, outputs first, in value-reference order."""
+    reals = sorted((v for v in fmu.variables.values() if v.type == "Real"),
+                   key=lambda v: v.value_reference)
+    return tuple(v for causality in ("output", "input") for v in reals if v.causality == causality)

@@ -1,0 +1,337 @@
+"""Reading an SSP 1.0 scenario (an .ssp archive or an unpacked folder) into a SystemDescription.
+
+Accepted subset (anything else is reported, never ignored):
+* one ssd:System of ssd:Component elements of type application/x-fmu-sharedlibrary whose
+  source is a relative path inside the scenario (by convention resources/<name>.fmu);
+* ssd:Connection between component connectors, optionally with ssc:LinearTransformation;
+* component ssd:ParameterBinding with inline ssv:ParameterSet or a source .ssv file
+  (no prefix, no ssm:ParameterMapping), values of type Real, Integer, Boolean, String;
+* ssd:DefaultExperiment startTime/stopTime, and the fixed step in an annotation (on the
+  root or on DefaultExperiment) of type ``org.fsr-cosim.master`` (element
+  ``master:FixedStep`` with ``stepSize`` and optional ``algorithm``, namespace MASTER_NS)
+  or ``com.opensimulationplatform`` (``osp:FixedStepAlgorithm`` with ``baseStepSize``).
+Every file of the scenario must be SystemStructure.ssd or be referenced by it.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path, PurePosixPath
+
+from lxml import etree
+
+from .archive import unpack_archive
+from .description import (Component, Connection, Connector, Parameter, ParameterValue,
+                          StepSetting, SystemDescription)
+from .errors import Problem, SspError
+from .xmlio import read_xml, schema_problems, tag, where
+
+SSD_NAME = "SystemStructure.ssd"
+MASTER_ANNOTATION = "org.fsr-cosim.master"
+MASTER_NS = "urn:fsr-cosim:master:1"
+OSP_ANNOTATION = "com.opensimulationplatform"
+FMU_TYPE = "application/x-fmu-sharedlibrary"
+PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
+ALGORITHM_NAMES = ("gauss-seidel", "jacobi")
+VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
+
+
+def open_scenario(scenario: Path, workdir: Path) -> Path:
+    """Return the folder holding SystemStructure.ssd: `scenario` itself when it is a folder,
+    else the .ssp archive unpacked safely into workdir/ssp."""
+    if scenario.is_dir():
+        return scenario
+    if not scenario.is_file():
+        raise SspError([Problem(str(scenario), "no such scenario file or folder")])
+    return unpack_archive(scenario, workdir / "ssp")
+
+
+def read_system(root: Path, name: str) -> SystemDescription:
+    """Read and check root/SystemStructure.ssd and the files it references."""
+    ssd = _scenario_file(root, SSD_NAME, SSD_NAME)
+    document = read_xml(ssd, SSD_NAME)
+    expected = tag("ssd", "SystemStructureDescription")
+    if document.tag != expected:
+        raise SspError([Problem(where(SSD_NAME, document),
+                                f"root element is {document.tag}, expected {expected}")])
+    problems = schema_problems(document, "SystemStructureDescription.xsd", SSD_NAME)
+    if problems:
+        raise SspError(problems)
+    reader = _SsdReader(root)
+    description = reader.read(document, name)
+    problems = reader.problems + _unexpected_files(root, reader.referenced)
+    if problems:
+        raise SspError(problems)
+    return description
+
+
+class _SsdReader:
+    """Collects the description and every problem of one SSD in one pass."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        self.problems: list[Problem] = []
+        self.referenced: set[Path] = {root / SSD_NAME}
+
+    def problem(self, element: etree._Element, message: str, file: str = SSD_NAME) -> None:
+        self.problems.append(Problem(where(file, element), message))
+
+    def read(self, document: etree._Element, name: str) -> SystemDescription:
+        system = document.find(tag("ssd", "System"))
+        for unsupported in ("ParameterBindings", "SignalDictionaries"):
+            for element in system.findall(tag("ssd", unsupported)):
+                self.problem(element, f"system-level ssd:{unsupported} are not supported")
+        components = self.components(system)
+        experiment = document.find(tag("ssd", "DefaultExperiment"))
+        start, stop = self.experiment(experiment)
+        return SystemDescription(
+            name=name, root=self.root, components=components,
+            connections=self.connections(system),
+            parameters=tuple(p for c in system.iterfind(f"{tag('ssd', 'Elements')}/{tag('ssd', 'Component')}")
+                             for p in self.bindings(c)),
+            start_time=start, stop_time=stop, step=self.step_setting(document, experiment))
+
+    # ----------------------------------------------------------------- components
+    def components(self, system: etree._Element) -> tuple[Component, ...]:
+        elements = system.find(tag("ssd", "Elements"))
+        if elements is None:
+            self.problem(system, "the system has no ssd:Elements")
+            return ()
+        found: dict[str, Component] = {}
+        for element in elements:
+            if element.tag != tag("ssd", "Component"):
+                self.problem(element, f"{etree.QName(element).localname} elements are not supported "
+                                      "(only ssd:Component)")
+                continue
+            component = self.component(element)
+            if component.name in found:
+                self.problem(element, f"component name {component.name!r} used twice")
+            found[component.name] = component
+        return tuple(found.values())
+
+    def component(self, element: etree._Element) -> Component:
+        name, source = element.get("name"), element.get("source")
+        kind = element.get("type", FMU_TYPE)
+        if kind != FMU_TYPE:
+            self.problem(element, f"component {name}: type {kind!r} is not supported (only {FMU_TYPE})")
+        if element.get("implementation", "any") not in ("any", "CoSimulation"):
+            self.problem(element, f"component {name}: implementation {element.get('implementation')} "
+                                  "is not supported (only CoSimulation)")
+        path = self.referenced_file(element, source, f"component {name} source")
+        connectors = tuple(self.connector(c) for c in
+                           element.iterfind(f"{tag('ssd', 'Connectors')}/{tag('ssd', 'Connector')}"))
+        return Component(name=name, source=source, fmu_path=path, connectors=connectors,
+                         location=where(SSD_NAME, element))
+
+    def connector(self, element: etree._Element) -> Connector:
+        types = [etree.QName(child).localname for child in element
+                 if etree.QName(child).namespace == etree.QName(tag("ssc", "Real")).namespace]
+        return Connector(name=element.get("name"), kind=element.get("kind"),
+                         type=types[0] if types else None, location=where(SSD_NAME, element))
+
+    def referenced_file(self, element: etree._Element, relative: str, what: str,
+                        file: str = SSD_NAME) -> Path:
+        """Resolve a file reference inside the scenario, recording it as referenced."""
+        try:
+            path = _scenario_file(self.root, relative, f"{what} {relative!r}")
+        except SspError as error:
+            self.problems.extend(Problem(where(file, element), p.message) for p in error.problems)
+            return self.root / "missing"
+        self.referenced.add(path)
+        return path
+
+    # ----------------------------------------------------------------- connections
+    def connections(self, system: etree._Element) -> tuple[Connection, ...]:
+        return tuple(filter(None, (self.connection(element) for element in
+                                   system.iterfind(f"{tag('ssd', 'Connections')}/{tag('ssd', 'Connection')}"))))
+
+    def connection(self, element: etree._Element) -> Connection | None:
+        start, end = element.get("startElement"), element.get("endElement")
+        if start is None or end is None:
+            self.problem(element, "connections to the system's own connectors are not supported")
+            return None
+        factor, offset = 1.0, 0.0
+        for child in element:
+            local = etree.QName(child).localname
+            if child.tag == tag("ssc", "LinearTransformation"):
+                factor = self.finite(child, child.get("factor", "1"), "factor")
+                offset = self.finite(child, child.get("offset", "0"), "offset")
+            elif local.endswith("Transformation"):
+                self.problem(child, f"ssc:{local} is not supported (only ssc:LinearTransformation)")
+        return Connection(start_element=start, start_connector=element.get("startConnector"),
+                          end_element=end, end_connector=element.get("endConnector"),
+                          factor=factor, offset=offset, location=where(SSD_NAME, element))
+
+    def finite(self, element: etree._Element, text: str, what: str, file: str = SSD_NAME) -> float:
+        """`text` as a finite float; records a problem and returns nan otherwise."""
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            self.problem(element, f"{what} {text!r} is not a finite number", file)
+        return value
+
+    # ----------------------------------------------------------------- parameters
+    def bindings(self, component: etree._Element) -> list[Parameter]:
+        found = []
+        for binding in component.iterfind(f"{tag('ssd', 'ParameterBindings')}/{tag('ssd', 'ParameterBinding')}"):
+            found.extend(self.binding(component.get("name"), binding))
+        return found
+
+    def binding(self, component: str, binding: etree._Element) -> list[Parameter]:
+        if binding.get("prefix"):
+            self.problem(binding, "ParameterBinding prefix is not supported")
+        if binding.get("type", PARAMETER_SET_TYPE) != PARAMETER_SET_TYPE:
+            self.problem(binding, f"ParameterBinding type {binding.get('type')!r} is not supported")
+        if binding.find(tag("ssd", "ParameterMapping")) is not None:
+            self.problem(binding, "ssd:ParameterMapping is not supported")
+        source = binding.get("source")
+        if source is not None:
+            return self.parameter_file(component, binding, source)
+        parameter_set = binding.find(f"{tag('ssd', 'ParameterValues')}/{tag('ssv', 'ParameterSet')}")
+        if parameter_set is None:
+            self.problem(binding, "ParameterBinding has neither a source nor an inline ssv:ParameterSet")
+            return []
+        return self.parameter_set(component, parameter_set, SSD_NAME)
+
+    def parameter_file(self, component: str, binding: etree._Element, source: str) -> list[Parameter]:
+        path = self.referenced_file(binding, source, "parameter file")
+        if not path.is_file():
+            return []
+        try:
+            document = read_xml(path, source)
+        except SspError as error:
+            self.problems.extend(error.problems)
+            return []
+        if document.tag != tag("ssv", "ParameterSet"):
+            self.problem(document, f"root element is {document.tag}, expected {tag('ssv', 'ParameterSet')}",
+                         source)
+            return []
+        problems = schema_problems(document, "SystemStructureParameterValues.xsd", source)
+        if problems:
+            self.problems.extend(problems)
+            return []
+        return self.parameter_set(component, document, source)
+
+    def parameter_set(self, component: str, parameter_set: etree._Element, file: str) -> list[Parameter]:
+        found = []
+        for element in parameter_set.iterfind(f"{tag('ssv', 'Parameters')}/{tag('ssv', 'Parameter')}"):
+            typed = next((child for child in element
+                          if child.tag in {tag("ssv", t) for t in VALUE_TYPES}), None)
+            if typed is None:
+                self.problem(element, f"parameter {element.get('name')}: only {', '.join(VALUE_TYPES)} "
+                                      "values are supported", file)
+                continue
+            value_type = etree.QName(typed).localname
+            value = self.parameter_value(typed, value_type, element.get("name"), file)
+            found.append(Parameter(component=component, name=element.get("name"), type=value_type,
+                                   value=value, location=where(file, element)))
+        return found
+
+    def parameter_value(self, element: etree._Element, value_type: str, name: str,
+                        file: str) -> ParameterValue:
+        text = element.get("value", "")
+        try:
+            return parse_value(value_type, text)
+        except ValueError as error:
+            self.problem(element, f"parameter {name}: {error}", file)
+            return text
+
+    # ----------------------------------------------------------------- experiment
+    def experiment(self, experiment: etree._Element | None) -> tuple[float, float | None]:
+        if experiment is None:
+            return 0.0, None
+        start = self.finite(experiment, experiment.get("startTime", "0"), "startTime")
+        stop_text = experiment.get("stopTime")
+        stop = None if stop_text is None else self.finite(experiment, stop_text, "stopTime")
+        return start, stop
+
+    def step_setting(self, document: etree._Element,
+                     experiment: etree._Element | None) -> StepSetting | None:
+        """The master's own annotation wins over OSP's; both may sit on the root or on
+        DefaultExperiment."""
+        holders = [document] + ([experiment] if experiment is not None else [])
+        annotations = [a for holder in holders
+                       for a in holder.iterfind(f"{tag('ssd', 'Annotations')}/{tag('ssc', 'Annotation')}")]
+        for annotation_type, element_name, attribute in (
+                (MASTER_ANNOTATION, f"{{{MASTER_NS}}}FixedStep", "stepSize"),
+                (OSP_ANNOTATION, "FixedStepAlgorithm", "baseStepSize")):
+            for annotation in annotations:
+                if annotation.get("type") == annotation_type:
+                    setting = self.step_from(annotation, element_name, attribute)
+                    if setting is not None:
+                        return setting
+        return None
+
+    def step_from(self, annotation: etree._Element, element_name: str,
+                  attribute: str) -> StepSetting | None:
+        matches = [e for e in annotation.iter() if isinstance(e.tag, str) and
+                   (e.tag == element_name or etree.QName(e).localname == element_name)]
+        if not matches:
+            self.problem(annotation, f"annotation {annotation.get('type')} has no {element_name} element")
+            return None
+        element = matches[0]
+        step = self.finite(element, element.get(attribute, ""), attribute)
+        if math.isfinite(step) and step <= 0:
+            self.problem(element, f"{attribute} {step!r} must be > 0")
+        algorithm = element.get("algorithm")
+        if algorithm is not None and algorithm not in ALGORITHM_NAMES:
+            self.problem(element, f"algorithm {algorithm!r} is not one of {', '.join(ALGORITHM_NAMES)}")
+        return StepSetting(step_size=step, algorithm=algorithm, location=where(SSD_NAME, element))
+
+
+def parse_value(value_type: str, text: str) -> ParameterValue:
+    """Convert `text` to the Python value of an FMI/SSV `value_type`; ValueError if it is not one
+    (Real values must be finite)."""
+    if value_type == "Real":
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"{text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise ValueError(f"{text!r} is not a finite number")
+        return value
+    if value_type in ("Integer", "Enumeration"):
+        try:
+            return int(text)
+        except ValueError:
+            raise ValueError(f"{text!r} is not an integer") from None
+    if value_type == "Boolean":
+        if text.strip().lower() not in ("true", "false", "1", "0"):
+            raise ValueError(f"{text!r} is not a boolean (true, false, 1, 0)")
+        return text.strip().lower() in ("true", "1")
+    return text
+
+
+def _scenario_file(root: Path, relative: str | None, what: str) -> Path:
+    """root/relative, refusing absolute paths, escapes, links and missing files."""
+    if not relative:
+        raise SspError([Problem(what, "empty path")])
+    pure = PurePosixPath(relative)
+    if pure.is_absolute() or ".." in pure.parts or "\\" in relative or ":" in relative:
+        raise SspError([Problem(what, "must be a relative path inside the scenario")])
+    path = root.joinpath(*pure.parts)
+    if any(p.is_symlink() for p in [path, *path.parents] if p.is_relative_to(root) and p != root):
+        raise SspError([Problem(what, "is a symbolic link")])
+    if not path.is_file():
+        raise SspError([Problem(what, "missing from the scenario")])
+    return path
+
+
+def _unexpected_files(root: Path, referenced: set[Path]) -> list[Problem]:
+    """Files of the scenario that SystemStructure.ssd does not reference, and links."""
+    problems = []
+    for path in sorted(_walk(root)):
+        shown = path.relative_to(root).as_posix()
+        if path.is_symlink():
+            problems.append(Problem(shown, "symbolic links are not allowed in a scenario"))
+        elif path.is_file() and path not in referenced:
+            problems.append(Problem(shown, "unexpected file (not referenced by SystemStructure.ssd)"))
+    return problems
+
+
+def _walk(root: Path) -> list[Path]:
+    """Every entry below root, without following links to folders."""
+    return [Path(folder, name) for folder, folders, files in os.walk(root, followlinks=False)
+            for name in folders + files]
