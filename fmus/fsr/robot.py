@@ -166,7 +166,15 @@ class Robot:
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Mass matrix M(q), Eq. (13). q: (..., 16) -> (..., 16, 16) [kg, kg m, kg m^2]."""
-        J_O, _, _, A, B = self._body_rows(q)
+        return self._mass_matrix(q, self._body_rows(q))
+
+    def dynamics(self, q: np.ndarray, qd: np.ndarray):
+        """(M(q), h(q, qd)) sharing one evaluation of the kinematics."""
+        rows = self._body_rows(q)
+        return self._mass_matrix(q, rows), self._velocity_term(q, qd, rows)
+
+    def _mass_matrix(self, q, rows):
+        J_O, _, _, A, B = rows
         M = self._M_constant + np.einsum("b,...bki,...bkj->...ij", self._joint_masses, J_O, J_O)
         for b, (arm, xs) in enumerate(zip(self.arms, XI)):
             th = 3 + b
@@ -185,7 +193,10 @@ class Robot:
 
     def velocity_term(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """h(q, qd) = C(q, qd) qd of Eq. (19). (..., 16), (..., 16) -> (..., 16) [N, N m]."""
-        J_O, e, n, A, B = self._body_rows(q)
+        return self._velocity_term(q, qd, self._body_rows(q))
+
+    def _velocity_term(self, q, qd, rows):
+        J_O, e, n, A, B = rows
         shape = np.broadcast_shapes(q.shape, qd.shape)
         h = np.zeros(shape)
         thd = qd[..., 2:6]
@@ -221,8 +232,9 @@ class Robot:
     def acceleration(self, q, qd, F, damping: float = 0.0) -> np.ndarray:
         """qdd from Eq. (19), M qdd = G F - h - K q - damping K qd (stiffness-proportional
         structural damping, coefficient [s], default none). (..., 16) x3 -> (..., 16)."""
-        rhs = self.generalized_force(F) - self.velocity_term(q, qd) - (q + damping * qd) @ self.K
-        return np.linalg.solve(self.mass_matrix(q), rhs[..., None])[..., 0]
+        M, h = self.dynamics(q, qd)
+        rhs = self.generalized_force(F) - h - (q + damping * qd) @ self.K
+        return np.linalg.solve(M, rhs[..., None])[..., 0]
 
     # ------------------------------------------------------------------ energy, momenta
     def kinetic_energy(self, q, qd) -> np.ndarray:

@@ -1,0 +1,105 @@
+"""The plant FMU: the flexible space robot's nonlinear dynamics, Eq. (19), integrated inside
+each doStep by `fsr.plant` (RK4, internal step dividing the communication step).
+
+Outputs after doStep(t_k, T) are the state at t_k+1; none depends on an input (no direct
+feedthrough). qdd is the acceleration at that state under the input held over the step.
+"""
+import math
+
+import numpy as np
+from pythonfmu import Fmi2Causality
+
+from fsr.fmi_support import ArraySlave
+from fsr.plant import DEFAULT_H_MAX, NonFiniteStateError, PlantModel
+from fsr.robot import N_Q, N_RIGID, XI1, XI2, ModelParameterError, Robot, RobotParameters, paper_initial_state
+
+PARAMETER = Fmi2Causality.parameter
+INPUT = Fmi2Causality.input
+OUTPUT = Fmi2Causality.output
+ROBOT_UNITS = {"m": "kg", "L": "m", "I": "kg m^2", "E": "N m^2"}
+Q_UNITS = "x0, y0 [m]; th0..th3 [rad]; xi1, xi2 [1]"
+
+
+class Plant(ArraySlave):
+    """Flexible space robot (rigid base, two flexible arms, rigid end effector)."""
+
+    FEEDTHROUGH = False
+    description = "Planar flexible space robot, Eq. (19), RK4 inside each step"
+    author = "fsr-cosim"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        defaults = RobotParameters()
+        self.robot_parameters = {
+            name: self.real_scalar(name, PARAMETER, f"robot parameter {name} [{ROBOT_UNITS[name[0]]}], Eq. (65)",
+                                   start=getattr(defaults, name))
+            for name in RobotParameters.__dataclass_fields__}
+        q0, qd0 = paper_initial_state()
+        self.q0 = self.real_vector("q0", N_Q, PARAMETER, f"initial q, Eq. (67): {Q_UNITS}", start=q0)
+        self.qd0 = self.real_vector("qd0", N_Q, PARAMETER, "initial qd [m/s, rad/s, 1/s]", start=qd0)
+        self.h_max = self.real_scalar("h_max", PARAMETER, "largest internal RK4 step [s]; the step used "
+                                      "divides the communication step", start=DEFAULT_H_MAX)
+        self.damping = self.real_scalar("damping", PARAMETER, "stiffness-proportional structural damping "
+                                        "coefficient [s] (0: none)", start=0.0)
+        self.integer_parameter("rigid", 0, "1 freezes the elastic coordinates at zero")
+        self.F = self.real_vector("F", N_Q, INPUT, "actuator inputs [Fx Fy [N], M0..M3 [N m], tau1, tau2 [N m]]")
+        self.q = self.real_vector("q", N_Q, OUTPUT, f"generalized coordinates: {Q_UNITS}")
+        self.qd = self.real_vector("qd", N_Q, OUTPUT, "generalized velocities [m/s, rad/s, 1/s]")
+        self.qdd = self.real_vector("qdd", N_Q, OUTPUT, "generalized accelerations [m/s^2, rad/s^2, 1/s^2]")
+        self.ye = self.real_vector("ye", 3, OUTPUT, "end-effector pose x_e, y_e [m], th_e [rad], Eq. (31)")
+        self.yed = self.real_vector("yed", 3, OUTPUT, "end-effector velocity [m/s, m/s, rad/s], Eq. (33a)")
+        self.u_tip = self.real_vector("u_tip", 2, OUTPUT, "tip deflections u_1(L1), u_2(L2) [m]")
+        self.u_tip_d = self.real_vector("u_tip_d", 2, OUTPUT, "tip deflection rates [m/s]")
+        self.u_tip_dd = self.real_vector("u_tip_dd", 2, OUTPUT, "tip deflection accelerations [m/s^2]")
+        self.w1 = self.real_vector("w1", 5, OUTPUT, "sensor readings u_1(j L1/5), j = 1..5 [m], Eq. (11)")
+        self.w2 = self.real_vector("w2", 5, OUTPUT, "sensor readings u_2(j L2/5), j = 1..5 [m], Eq. (11)")
+        self.w1d = self.real_vector("w1d", 5, OUTPUT, "sensor reading rates of arm 1 [m/s]")
+        self.w2d = self.real_vector("w2d", 5, OUTPUT, "sensor reading rates of arm 2 [m/s]")
+        self.energy = self.real_scalar("energy", OUTPUT, "mechanical energy T + V [J]")
+        self.model = None
+
+    def exit_initialization_mode(self):
+        try:
+            robot = Robot(RobotParameters(**{k: float(v[0]) for k, v in self.robot_parameters.items()}))
+            self.model = PlantModel(robot, rigid=bool(self.rigid), damping=float(self.damping[0]))
+        except (ModelParameterError, ValueError) as error:
+            raise ValueError(f"{self.instance_name}: {error}") from error
+        if self.rigid not in (0, 1):
+            raise ValueError(f"{self.instance_name}: rigid = {self.rigid}: must be 0 or 1")
+        if not (math.isfinite(self.h_max[0]) and self.h_max[0] > 0):
+            raise ValueError(f"{self.instance_name}: h_max = {self.h_max[0]}: must be finite and > 0")
+        if not (np.all(np.isfinite(self.q0)) and np.all(np.isfinite(self.qd0))):
+            raise ValueError(f"{self.instance_name}: q0 and qd0 must be finite")
+        q, qd = self.model.initial_state(self.q0, self.qd0)
+        self._publish(q, qd)
+
+    def do_step(self, current_time, step_size):
+        if not step_size > 0:
+            return self.fail(f"step size {step_size} at t = {current_time} s: must be > 0")
+        F = self.F.copy()
+        if not np.all(np.isfinite(F)):
+            return self.fail(f"non-finite input F at t = {current_time} s")
+        try:
+            q, qd = self.model.advance(self.q.copy(), self.qd.copy(), F, step_size, self.h_max[0])
+            self._publish(q, qd)
+        except (NonFiniteStateError, np.linalg.LinAlgError) as error:
+            return self.fail(f"the step from t = {current_time:.9g} s to {current_time + step_size:.9g} s "
+                             f"failed: {error}")
+        return True
+
+    def _publish(self, q, qd):
+        """Set every output from the state (q, qd) and the input held."""
+        qdd = self.model.acceleration(q, qd, self.F)
+        if not np.all(np.isfinite(qdd)):
+            raise NonFiniteStateError("the acceleration is no longer finite")
+        robot = self.model.robot
+        qbar, qbar_d = robot.qbar(q, qd)
+        self.q[:], self.qd[:], self.qdd[:] = q, qd, qdd
+        self.ye[:] = robot.end_effector(qbar)
+        self.yed[:] = robot.jacobian_bar(qbar) @ qbar_d
+        self.u_tip[:], self.u_tip_d[:] = qbar[N_RIGID:], qbar_d[N_RIGID:]
+        self.u_tip_dd[:] = robot.tip_deflections(qdd)
+        arm1, arm2 = robot.arms
+        self.w1[:], self.w2[:] = arm1.Phi_st @ q[XI1], arm2.Phi_st @ q[XI2]
+        self.w1d[:], self.w2d[:] = arm1.Phi_st @ qd[XI1], arm2.Phi_st @ qd[XI2]
+        self.energy[0] = robot.energy(q, qd)
