@@ -1,0 +1,234 @@
+"""Rigid-body maneuver control of the end effector: the tracking laws of Secs. III and IV.
+
+Both laws command the rigid coordinates through the computed-torque form of Eqs. (28)/(34),
+
+    Q_r = M_r(q_r) u_r + C_r(q_r, q_r') q_r',   F_r = G_r^-1 Q_r,             (34)
+
+with the design model's M_r and C_r q_r' (Eq. 21, the robot of `fsr.robot` at xi = 0) and G_r
+the rigid 6x6 block of the input matrix G (Eq. A7), F_r = [Fx, Fy, M0, M1, M2, M3] [N, N m].
+They differ in u_r (6,) [m/s^2, rad/s^2]. Common quantities (ERRATA 8, 11, 12):
+
+    qbar = [q_r, q_u] (8,), q_u = [u_12, u_23] the tip deflections [m]                (31)
+    y_e = f(qbar), Jbar = [J_r J_u] (3x8), e = y_t - y_e, e' = y_t' - Jbar qbar'   (31)-(33)
+    z = e' + beta e (3,)                                                             (26b)/(36b)
+    h = y_t'' - Jbar' qbar' + beta e' - J_u q_u'' (3,) [m/s^2, rad/s^2]               (38)
+
+flexible_kinematics = 0 takes q_u = q_u' = q_u'' = 0 (the rigid kinematics of Eq. 24);
+tip_acceleration = 0 drops the J_u q_u'' term (the measured tip acceleration closes an
+acceleration loop through the plant: ERRATA, last section).
+
+Algorithm 1, Sec. III (Eqs. 26-30): V = z^T z / 2, w = J_r^T z (ERRATA 9),
+    Delta = max(z^T J_r w, delta), u_r = (h1 + h2) w / Delta,
+    h1 = z^T h (ERRATA 8), h2 = sigma V, so that V' = -sigma V (27a) while Delta >= delta.
+    It resolves the redundancy by w; only case 1 is accepted with it.
+
+Algorithm 2, Sec. IV (Eqs. 36-48): V_i = z_i^2 / 2, and u_r solves J_r u_r = s (46),
+    s = h + alpha z / 2 + delta_i sat(z) (45), with sat of Eq. (71) (ERRATA 14):
+    sat(z) = sgn(z) for |z| >= eps_sat, z / eps_sat otherwise. On the design model
+    V_i' = -alpha_i V_i - delta_i z_i sat(z_i) <= -alpha_i V_i (42).
+    The three redundant components u_r3, u_r4, u_r5 are prescribed, case 1 (Eq. 69): zero;
+    case 2 (Eq. 70): the bang-bang profile +-4 Delta-theta / t_f^2 of the sample time t.
+    J_r[:, (0, 1, 5)] is unit upper triangular (Eq. 32a), so u_r1, u_r2, u_r6 follow by
+    back substitution (Eq. 48 when the prescribed part is zero).
+
+Decay rates (ERRATA 7 and 13): sigma = ln(V(0)/eps) / t_s and alpha_i = ln(V_i(0)/eps) / t_s,
+fixed at the first sample. Floor: when V(0) <= e eps (the channel starts within, or within a
+factor e = 2.718 of, the eps neighbourhood) the rate is 1 / t_s, the value for V(0) = e eps,
+so every channel keeps a positive designed decay rate.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .robot import N_Q, N_RIGID, Robot
+
+#: Eq. (68) and Sec. VII: the paper's design numbers
+PAPER_DELTA_I = (20.0, 20.0, 20.0)
+PAPER_DTHETA = (math.pi / 6.0, math.pi / 4.0, -math.pi / 6.0)
+REDUNDANT = slice(2, 5)  # u_r3, u_r4, u_r5
+SOLVED = (0, 1, 5)       # u_r1, u_r2, u_r6
+
+
+class TrackerParameterError(ValueError):
+    """A tracking-law parameter is not usable."""
+
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    """The tracking law's parameters (Eqs. 26-30, 36-48, 68-71, ERRATA 7-14).
+
+    algorithm: 1 = Sec. III coupled law, 2 = Sec. IV decoupled law.
+    case: 1 = Eq. (69) (u_r3 = u_r4 = u_r5 = 0), 2 = Eq. (70) (bang-bang over t_f).
+    beta [1/s], eps [m^2/s^2 (mixed units of z^2/2)], t_s [s], delta_i (3,) [m/s^2, rad/s^2],
+    delta (Eq. 29b, Sec. III) [m^2/s^2 ...], eps_sat [m/s, rad/s] (width of Eq. 71 in z),
+    t_f [s], dtheta = (Delta-theta_0, Delta-theta_1, Delta-theta_2) [rad],
+    flexible_kinematics, tip_acceleration: 0 or 1 (see the module docstring).
+    """
+
+    algorithm: int = 2
+    case: int = 1
+    beta: float = 20.0
+    eps: float = 1.0e-3
+    t_s: float = 2.5
+    delta_i: tuple[float, float, float] = PAPER_DELTA_I
+    delta: float = 1.0e-6
+    eps_sat: float = 0.02
+    t_f: float = 4.0
+    dtheta: tuple[float, float, float] = PAPER_DTHETA
+    flexible_kinematics: int = 1
+    tip_acceleration: int = 1
+
+    def __post_init__(self):
+        object.__setattr__(self, "delta_i", tuple(float(v) for v in self.delta_i))
+        object.__setattr__(self, "dtheta", tuple(float(v) for v in self.dtheta))
+        choices = {"algorithm": (1, 2), "case": (1, 2), "flexible_kinematics": (0, 1),
+                   "tip_acceleration": (0, 1)}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise TrackerParameterError(
+                    f"{name} = {getattr(self, name)!r}: must be one of {allowed}")
+        for f in fields(self):
+            values = np.atleast_1d(np.asarray(getattr(self, f.name), dtype=float))
+            if not np.all(np.isfinite(values)):
+                raise TrackerParameterError(f"{f.name} = {getattr(self, f.name)!r}: must be finite")
+        for name in ("beta", "eps", "t_s", "delta", "eps_sat", "t_f"):
+            if not getattr(self, name) > 0.0:
+                raise TrackerParameterError(f"{name} = {getattr(self, name)!r}: must be > 0")
+        if len(self.delta_i) != 3 or min(self.delta_i) < 0.0:
+            raise TrackerParameterError(f"delta_i = {self.delta_i}: must be three numbers >= 0")
+        if len(self.dtheta) != 3:
+            raise TrackerParameterError(f"dtheta = {self.dtheta}: must be three angles")
+        if self.algorithm == 1 and self.case == 2:
+            raise TrackerParameterError(
+                "case = 2 (Eq. 70) prescribes u_r3..u_r5, which the Sec. III law (algorithm = 1, "
+                "w = J^T z) does not: use case = 1 with algorithm = 1")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the tracker samples at t_k. yt, ytd, ytdd (3,) [m, m, rad] and rates; q_r, qd_r
+    (6,) [m, rad] and rates; u_tip, u_tip_d, u_tip_dd (2,) tip deflections q_u [m] and rates."""
+
+    yt: np.ndarray
+    ytd: np.ndarray
+    ytdd: np.ndarray
+    q_r: np.ndarray
+    qd_r: np.ndarray
+    u_tip: np.ndarray
+    u_tip_d: np.ndarray
+    u_tip_dd: np.ndarray
+
+
+@dataclass(frozen=True)
+class Command:
+    """The law's output at one sample. F (6,) [N, N, N m x4]; u_r (6,) [m/s^2, rad/s^2];
+    e, ed, z (3,) [m, rad], [m/s, rad/s]; V (Eq. 26a, or the sum of the V_i) and V_i (3,)
+    (Eq. 36a) [m^2/s^2, rad^2/s^2]."""
+
+    F: np.ndarray
+    u_r: np.ndarray
+    e: np.ndarray
+    ed: np.ndarray
+    z: np.ndarray
+    V: float
+    V_i: np.ndarray
+
+
+def sat(z: np.ndarray, eps_sat: float) -> np.ndarray:
+    """Eq. (71) as ERRATA 14 reads it: sgn(z) for |z| >= eps_sat, z / eps_sat inside. (...)."""
+    return np.clip(z / eps_sat, -1.0, 1.0)
+
+
+def decay_rate(V0, eps: float, t_s: float):
+    """sigma (Eq. 27b) or alpha_i (ERRATA 13) = ln(V0 / eps) / t_s [1/s], floored at 1 / t_s
+    (the rate for V0 = e eps) so that it stays positive when V0 <= eps. V0: scalar or (3,)."""
+    ratio = np.maximum(np.asarray(V0, dtype=float) / eps, math.e)
+    return np.log(ratio) / t_s
+
+
+def prescribed_accelerations(t: float, t_f: float, dtheta) -> np.ndarray:
+    """Case 2, Eq. (70): [u_r3, u_r4, u_r5] (3,) [rad/s^2] at sample time t [s]:
+    4 dtheta / t_f^2 on (0, t_f/2], -4 dtheta / t_f^2 on (t_f/2, t_f], 0 otherwise."""
+    level = 4.0 * np.asarray(dtheta, dtype=float) / t_f ** 2
+    if 0.0 < t <= 0.5 * t_f:
+        return level
+    if 0.5 * t_f < t <= t_f:
+        return -level
+    return np.zeros(3)
+
+
+class TrackingLaw:
+    """Algorithms 1 and 2 on a design model `robot` (its rigid part, Eq. 21)."""
+
+    def __init__(self, robot: Robot, settings: TrackerSettings):
+        self.robot = robot
+        self.settings = settings
+        self._G_r_inv = np.linalg.inv(robot.G[:N_RIGID, :N_RIGID])
+        self.rates = None  # sigma () or alpha (3,) [1/s], fixed by the first `step`
+
+    # ------------------------------------------------------------------ pieces
+    def _qbar(self, m: Measurement):
+        """(qbar, qbar', qbar'') (8,) each; the q_u part zero with rigid kinematics."""
+        tips = (m.u_tip, m.u_tip_d, m.u_tip_dd) if self.settings.flexible_kinematics else (
+            np.zeros(2),) * 3
+        rigid = (m.q_r, m.qd_r, np.zeros(N_RIGID))
+        return tuple(np.concatenate([r, u]) for r, u in zip(rigid, tips))
+
+    def errors(self, m: Measurement):
+        """(e, e', z, h, J_r) of Eqs. (26b), (31)-(33), (38): (3,) x4 and (3, 6)."""
+        qbar, qbar_d, qbar_dd = self._qbar(m)
+        robot, beta = self.robot, self.settings.beta
+        J = robot.jacobian_bar(qbar)
+        e = m.yt - robot.end_effector(qbar)
+        ed = m.ytd - J @ qbar_d
+        h = m.ytdd - robot.jacobian_bar_dot(qbar, qbar_d) @ qbar_d + beta * ed
+        if self.settings.tip_acceleration:
+            h = h - J[:, N_RIGID:] @ qbar_dd[N_RIGID:]
+        return e, ed, ed + beta * e, h, J[:, :N_RIGID]
+
+    def initial_rates(self, z: np.ndarray):
+        """sigma (algorithm 1) or alpha_i (algorithm 2) from the Lyapunov values of z."""
+        s = self.settings
+        V0 = 0.5 * z @ z if s.algorithm == 1 else 0.5 * z * z
+        return decay_rate(V0, s.eps, s.t_s)
+
+    def maneuver(self, t: float, z: np.ndarray, h: np.ndarray, J_r: np.ndarray, rates):
+        """u_r (6,) [m/s^2, rad/s^2]: Eq. (29) for algorithm 1, Eqs. (45)-(48)/(70) for 2."""
+        s = self.settings
+        if s.algorithm == 1:
+            w = J_r.T @ z
+            Delta = max(float(z @ J_r @ w), s.delta)                   # (29b)
+            return (z @ h + rates * 0.5 * (z @ z)) / Delta * w         # (29a), (30)
+        target = h + 0.5 * rates * z + np.asarray(s.delta_i) * sat(z, s.eps_sat)  # (45)
+        u_r = np.zeros(N_RIGID)
+        if s.case == 2:
+            u_r[REDUNDANT] = prescribed_accelerations(t, s.t_f, s.dtheta)
+        rhs = target - J_r[:, REDUNDANT] @ u_r[REDUNDANT]
+        u_r[5] = rhs[2]
+        u_r[0] = rhs[0] - J_r[0, 5] * u_r[5]                             # (48)
+        u_r[1] = rhs[1] - J_r[1, 5] * u_r[5]
+        return u_r
+
+    def actuator_commands(self, m: Measurement, u_r: np.ndarray) -> np.ndarray:
+        """F_r = G_r^-1 (M_r u_r + C_r q_r'), Eq. (34), on the design model. (6,) [N, N m]."""
+        q, qd = np.zeros(N_Q), np.zeros(N_Q)
+        q[:N_RIGID], qd[:N_RIGID] = m.q_r, m.qd_r
+        M, Cqd = self.robot.dynamics(q, qd)
+        return self._G_r_inv @ (M[:N_RIGID, :N_RIGID] @ u_r + Cqd[:N_RIGID])
+
+    # ------------------------------------------------------------------ the law
+    def command(self, t: float, m: Measurement, rates) -> Command:
+        """The commands for the sample at time t [s] with the given decay rates."""
+        e, ed, z, h, J_r = self.errors(m)
+        u_r = self.maneuver(t, z, h, J_r, rates)
+        V_i = 0.5 * z * z
+        return Command(self.actuator_commands(m, u_r), u_r, e, ed, z, float(V_i.sum()), V_i)
+
+    def step(self, t: float, m: Measurement) -> Command:
+        """`command` with the rates fixed from this measurement if it is the first one."""
+        if self.rates is None:
+            self.rates = self.initial_rates(self.errors(m)[2])
+        return self.command(t, m, self.rates)
