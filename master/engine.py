@@ -135,13 +135,14 @@ class Instance:
         self.state = "terminated"
 
     def free(self) -> None:
-        """freeInstance if it was instantiated (else just unload the library)."""
-        started = clock.perf_counter_ns()
-        if self.state == "created":
-            self._fmu.freeLibrary()
-        else:
-            self._fmu.freeInstance()
-        self.fmu_ns += clock.perf_counter_ns() - started
+        """fmi2FreeInstance if it was instantiated and did not return Fatal (after which FMI 2.0
+        allows no call, and pythonfmu crashes on one). The shared library stays loaded: a Python
+        FMU (pythonfmu) leaves objects whose code lives in it for the garbage collector, and
+        unloading it under them crashes the process."""
+        if self.state not in ("created", "fatal"):
+            started = clock.perf_counter_ns()
+            self._fmu.fmi2FreeInstance(self._fmu.component)
+            self.fmu_ns += clock.perf_counter_ns() - started
 
     # ------------------------------------------------------------------ exchange (Stepper)
     def set_inputs(self, values: np.ndarray) -> None:
@@ -166,7 +167,7 @@ class Instance:
         try:
             function(*arguments)
         except FMICallException as error:
-            self.state = "failed" if error.status >= 3 else self.state
+            self.state = {3: "failed", 4: "fatal"}.get(error.status, self.state)
             label = STATUS_LABELS[error.status] if 0 <= error.status < len(STATUS_LABELS) else str(error.status)
             raise FmuStatusError(self.name, call, self.time, label, self._log.take(self.name)) from error
         finally:

@@ -1,0 +1,198 @@
+"""The engine on test FMUs of known behaviour: time grid, algorithms, transformations,
+parameters, status paths, observer stops."""
+from __future__ import annotations
+
+import math
+
+import pytest
+from fmpy.fmi1 import FMICallException
+
+import master.engine
+from master.errors import SspError
+from master.observers import Observer
+from master.plan import Override, RunOptions, prepare
+
+
+def _run(kit, scenario, fmu_dir, tmp_path, **options):
+    outcome = kit.simulate(scenario.write(tmp_path / "scenario", fmu_dir), tmp_path / "out",
+                           RunOptions(**options))
+    header, rows = kit.read_results(tmp_path / "out" / "results.csv")
+    return outcome, {name: kit.column(header, rows, name) for name in header}
+
+
+def test_gauss_seidel_passes_sampled_outputs_on_without_delay(kit, chain, fmu_dir, tmp_path):
+    outcome, r = _run(kit, chain, fmu_dir, tmp_path)
+    assert outcome.status == "completed" and outcome.steps == 10
+    assert r["time"] == [k * 0.1 for k in range(11)]
+    assert r["clock.t"][1:] == r["time"][:-1]  # after doStep(t_k): the t_k it was given
+    assert r["gain.u"] == r["clock.t"]  # same row: no delay
+    assert r["gain.y"] == [2 * t for t in r["clock.t"]]
+    assert r["integrator.u"] == r["gain.y"]
+    for k in range(10):  # x(t_k+1) = x(t_k) + T * u(t_k), u being the command of the same step
+        assert r["integrator.x"][k + 1] == r["integrator.x"][k] + 0.1 * r["integrator.u"][k + 1]
+
+
+def test_jacobi_delays_every_connection_by_exactly_one_sample(kit, chain, fmu_dir, tmp_path):
+    outcome, r = _run(kit, chain, fmu_dir, tmp_path, algorithm="jacobi")
+    assert outcome.status == "completed"
+    assert r["gain.u"][1:] == r["clock.t"][:-1]
+    assert r["gain.y"][1:] == [2 * u for u in r["gain.u"][1:]]
+    assert r["integrator.u"][1:] == r["gain.y"][:-1]
+    assert r["gain.u"][0] == r["clock.t"][0]  # the initial exchange
+
+
+def test_gauss_seidel_order_lets_the_state_fmu_break_the_loop(kit, fmu_dir, tmp_path):
+    scenario = (kit.Scenario().add("plant", "MtIntegrator", x0=1.0).add("controller", "MtGain", k=-1.0)
+                .connect("plant.x", "controller.u").connect("controller.y", "plant.u"))
+    plan = prepare(scenario.write(tmp_path / "s", fmu_dir), tmp_path / "w", RunOptions())
+    assert plan.order == ("controller", "plant")
+    outcome, r = _run(kit, scenario, fmu_dir, tmp_path)
+    assert outcome.status == "completed"
+    assert r["controller.u"][1:] == r["plant.x"][:-1]  # the state at t_k, sampled at t_k
+    assert r["plant.u"] == r["controller.y"]  # the command reaches the plant in the same step
+    assert r["plant.x"][-1] == pytest.approx(0.9 ** 10, rel=1e-12)
+
+
+def test_open_chain_consumer_of_a_state_steps_before_it(kit, fmu_dir, tmp_path):
+    scenario = (kit.Scenario().add("source", "MtIntegrator", x0=1.0).add("gain", "MtGain")
+                .connect("source.x", "gain.u"))
+    plan = prepare(scenario.write(tmp_path / "s", fmu_dir), tmp_path / "w", RunOptions())
+    assert plan.order == ("gain", "source")
+
+
+def test_algebraic_loop_is_reported_not_run_and_jacobi_runs_it(kit, fmu_dir, tmp_path):
+    scenario = (kit.Scenario().add("a", "MtGain").add("b", "MtGain")
+                .connect("a.y", "b.u").connect("b.y", "a.u"))
+    folder = scenario.write(tmp_path / "s", fmu_dir)
+    with pytest.raises(SspError, match=r"algebraic loop .*a -> b -> a"):
+        prepare(folder, tmp_path / "w", RunOptions())
+    assert prepare(folder, tmp_path / "w2", RunOptions(algorithm="jacobi")).order == ("a", "b")
+
+
+def test_linear_transformation_is_applied(kit, fmu_dir, tmp_path):
+    scenario = kit.Scenario().add("clock", "MtClock").add("gain", "MtGain").connect(
+        "clock.t", "gain.u", factor=3.0, offset=-0.5)
+    _, r = _run(kit, scenario, fmu_dir, tmp_path)
+    assert r["gain.u"] == [3.0 * t - 0.5 for t in r["clock.t"]]
+
+
+def test_parameters_from_inline_set_ssv_file_and_set_option(kit, fmu_dir, tmp_path):
+    scenario = (kit.Scenario().add("clock", "MtClock").add("gain", "MtGain")
+                .add("integrator", "MtIntegrator", x0=7.0)
+                .connect("clock.t", "gain.u").connect("gain.y", "integrator.u"))
+    scenario.ssv["gain"] = ("gain.ssv", {"k": 5.0})
+    _, r = _run(kit, scenario, fmu_dir, tmp_path)
+    assert r["integrator.x"][0] == 7.0
+    assert r["gain.y"] == [5.0 * u for u in r["gain.u"]]
+    _, r = _run(kit, scenario, fmu_dir, tmp_path / "set",
+                overrides=(Override("gain", "k", "-4"), Override("integrator", "x0", "1.5")))
+    assert r["integrator.x"][0] == 1.5
+    assert r["gain.y"] == [-4.0 * u for u in r["gain.u"]]
+
+
+def test_time_grid_is_t0_plus_k_step_with_no_drift(kit, fmu_dir, tmp_path):
+    """10^6 steps of 1e-3 s from 0.1 s: every t_k the FMU received equals 0.1 + k*1e-3
+    exactly (the clock counts mismatches itself), and so does the time of every row."""
+    steps, every = 1_000_000, 10_000
+    scenario = kit.Scenario(start=0.1, stop=0.1 + steps * 1e-3, step=1e-3).add("clock", "MtClock")
+    outcome = kit.simulate(scenario.write(tmp_path / "s", fmu_dir), tmp_path / "out", every=every)
+    header, rows = kit.read_results(tmp_path / "out" / "results.csv")
+    r = {name: kit.column(header, rows, name) for name in header}
+    assert outcome.status == "completed" and outcome.steps == steps
+    assert r["clock.grid_errors"][-1] == 0.0 and r["clock.steps"][-1] == steps
+    assert r["time"] == [0.1 + k * every * 1e-3 for k in range(steps // every + 1)]
+    assert r["clock.t"][-1] == 0.1 + (steps - 1) * 1e-3
+    accumulated = 0.1
+    for _ in range(steps):
+        accumulated += 1e-3
+    assert accumulated != r["time"][-1]  # what t += T would have given
+
+
+def test_time_grid_generator_over_a_million_steps():
+    experiment = master.plan.Experiment(start_time=0.1, stop_time=1000.1, step_size=1e-3,
+                                        steps=1_000_000, algorithm="jacobi")
+    times = [experiment.time(k) for k in range(experiment.steps + 1)]
+    assert times[-1] == 0.1 + 1_000_000 * 1e-3
+    assert all(t == 0.1 + k * 1e-3 for k, t in enumerate(times))
+    assert master.plan.step_count(0.1, 1000.1, 1e-3) == 1_000_000
+
+
+def _faulty(kit, mode: int):
+    return (kit.Scenario().add("clock", "MtClock").add("faulty", "MtFaulty", fail_at=0.35, mode=mode)
+            .connect("clock.t", "faulty.u"))
+
+
+@pytest.mark.parametrize("mode, status, text", [(1, "Discard", "discarding at t=0.4"),
+                                                 (2, "Fatal", "MtFaultyError('raising at t=0.4')")])
+def test_fmu_failure_stops_the_run_and_keeps_the_results(kit, fmu_dir, tmp_path, mode, status, text):
+    outcome, r = _run(kit, _faulty(kit, mode), fmu_dir, tmp_path)
+    assert outcome.status == "stopped by FMU"
+    assert f"faulty: fmi2DoStep returned {status} at t=0.4" in outcome.message
+    assert text in outcome.message
+    assert outcome.time == r["time"][-1] == 0.4 and outcome.steps == 4
+    summary = kit.read_summary(tmp_path / "out")
+    assert summary["status"] == "stopped by FMU" and summary["message"] == outcome.message
+    assert summary["time"] == 0.4 and set(summary["fmu_time_s"]) == {"clock", "faulty"}
+
+
+def test_error_status_stops_the_run(kit, fmu_dir, tmp_path, monkeypatch):
+    """pythonfmu cannot return fmi2Error from Python, so the status comes from FMPy's call."""
+    original = master.engine.Instance.do_step
+
+    def error_at_half(instance, time, step_size):
+        if instance.name == "faulty" and time >= 0.5:
+            instance.time = time
+            return instance._call("fmi2DoStep", _raise_error_status)
+        return original(instance, time, step_size)
+
+    monkeypatch.setattr(master.engine.Instance, "do_step", error_at_half)
+    outcome, r = _run(kit, _faulty(kit, 0), fmu_dir, tmp_path)
+    assert outcome.status == "stopped by FMU"
+    assert "faulty: fmi2DoStep returned Error at t=0.5" in outcome.message
+    assert r["time"][-1] == 0.5
+
+
+def _raise_error_status():
+    raise FMICallException("fmi2DoStep", 3)
+
+
+class StopAt(Observer):
+    name = "stopper"
+
+    def __init__(self, time, interrupt=False):
+        self.time, self.interrupt = time, interrupt
+
+    def on_step(self, time, values):
+        if time >= self.time and self.interrupt:
+            raise KeyboardInterrupt
+        return f"diverged at t={time}" if time >= self.time else None
+
+    def metrics(self):
+        return {"threshold_s": self.time}
+
+
+def test_observer_can_stop_the_run_cleanly(kit, chain, fmu_dir, tmp_path):
+    outcome = kit.simulate(chain.write(tmp_path / "s", fmu_dir), tmp_path / "out",
+                           observers=[StopAt(0.3)])
+    assert outcome.status == "stopped by observer" and outcome.message == "diverged at t=0.30000000000000004"
+    header, rows = kit.read_results(tmp_path / "out" / "results.csv")
+    assert rows[-1][0] == pytest.approx(0.3)
+    summary = kit.read_summary(tmp_path / "out")
+    assert summary["metrics"]["stopper"] == {"threshold_s": 0.3}
+    assert summary["metrics"]["csv"]["rows"] == 4
+
+
+def test_interrupt_ends_the_run_with_files_written(kit, chain, fmu_dir, tmp_path):
+    outcome = kit.simulate(chain.write(tmp_path / "s", fmu_dir), tmp_path / "out",
+                           observers=[StopAt(0.5, interrupt=True)])
+    assert outcome.status == "interrupted"
+    assert kit.read_summary(tmp_path / "out")["status"] == "interrupted"
+    _, rows = kit.read_results(tmp_path / "out" / "results.csv")
+    assert math.isclose(rows[-1][0], 0.4)  # the row the interrupt arrived in is not complete
+
+
+def test_outcome_accounts_for_time_inside_fmus(kit, chain, fmu_dir, tmp_path):
+    outcome = kit.simulate(chain.write(tmp_path / "s", fmu_dir), tmp_path / "out")
+    assert set(outcome.fmu_time_s) == {"clock", "gain", "integrator"}
+    assert 0 < sum(outcome.fmu_time_s.values()) < outcome.wall_time_s
+    assert outcome.master_time_s > 0
