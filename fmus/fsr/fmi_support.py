@@ -11,6 +11,14 @@ InitialUnknowns. This base class
   none for a plant (no direct feedthrough), every input for a sampled controller, whose
   commands for [t_k, t_k+1) are computed in doStep(t_k) from the inputs set at t_k.
 
+It also owns the error protocol. pythonfmu turns a Python exception into fmi2Fatal and
+then releases the instance twice when the tool calls fmi2FreeInstance (the process crashes
+later, at garbage collection). So no exception may leave an FMU: subclasses implement
+`initialise()` and `step(t, h)` instead of the pythonfmu callbacks; a problem found at
+initialisation (an invalid parameter) is logged as an error at exitInitializationMode and
+every later doStep returns fmi2Discard with that message; a failed step returns fmi2Discard
+with a message naming the time.
+
 It is the only module of ``fsr`` that knows FMI; the model modules never import it.
 """
 from __future__ import annotations
@@ -87,6 +95,39 @@ class ArraySlave(Fmi2Slave):
         if not self._is_real[vrs].all():
             raise TypeError(f"{self.instance_name}: a value reference in {vrs} is not a Real")
         self._buffer[vrs] = values
+
+    # ------------------------------------------------------------------ error protocol
+    #: what a failing initialise() or step() may raise; anything else is a programming error
+    EXPECTED_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)
+
+    def initialise(self) -> None:
+        """Read the parameters, check them (raise ValueError with a message naming the
+        parameter), and set the initial outputs."""
+
+    def step(self, current_time: float, step_size: float) -> None:
+        """Advance over [current_time, current_time + step_size] [s]; raise one of
+        EXPECTED_ERRORS with a message on failure."""
+        raise NotImplementedError
+
+    def exit_initialization_mode(self):
+        self._initialisation_error = None
+        try:
+            self.initialise()
+        except self.EXPECTED_ERRORS as error:
+            self._initialisation_error = str(error)
+            self.log(f"{self.instance_name}: {error}", Fmi2Status.error)
+
+    def do_step(self, current_time, step_size):
+        if getattr(self, "_initialisation_error", None):
+            return self.fail(f"not initialised at t = {current_time:.9g} s: {self._initialisation_error}")
+        if not step_size > 0:
+            return self.fail(f"step size {step_size} at t = {current_time:.9g} s: must be > 0")
+        try:
+            self.step(current_time, step_size)
+        except self.EXPECTED_ERRORS as error:
+            return self.fail(f"the step from t = {current_time:.9g} s to "
+                             f"{current_time + step_size:.9g} s failed: {error}")
+        return True
 
     def fail(self, message: str) -> bool:
         """Log `message` as an error and return the value do_step returns for fmi2Error."""

@@ -65,8 +65,9 @@ class PlantModel:
         Returns (q, qd). Raises NonFiniteStateError when the state stops being finite."""
         n = substeps(T, h_max)
         h = T / n
-        for _ in range(n):
-            q, qd = self.rk4_step(q, qd, F, h)
+        with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
+            for _ in range(n):
+                q, qd = self.rk4_step(q, qd, F, h)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
             raise NonFiniteStateError("the state is no longer finite")
         return q, qd

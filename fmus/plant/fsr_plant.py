@@ -11,7 +11,7 @@ from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
 from fsr.plant import DEFAULT_H_MAX, NonFiniteStateError, PlantModel
-from fsr.robot import N_Q, N_RIGID, XI1, XI2, ModelParameterError, Robot, RobotParameters, paper_initial_state
+from fsr.robot import N_Q, N_RIGID, XI1, XI2, Robot, RobotParameters, paper_initial_state
 
 PARAMETER = Fmi2Causality.parameter
 INPUT = Fmi2Causality.input
@@ -58,34 +58,22 @@ class Plant(ArraySlave):
         self.energy = self.real_scalar("energy", OUTPUT, "mechanical energy T + V [J]")
         self.model = None
 
-    def exit_initialization_mode(self):
-        try:
-            robot = Robot(RobotParameters(**{k: float(v[0]) for k, v in self.robot_parameters.items()}))
-            self.model = PlantModel(robot, rigid=bool(self.rigid), damping=float(self.damping[0]))
-        except (ModelParameterError, ValueError) as error:
-            raise ValueError(f"{self.instance_name}: {error}") from error
+    def initialise(self):
         if self.rigid not in (0, 1):
-            raise ValueError(f"{self.instance_name}: rigid = {self.rigid}: must be 0 or 1")
+            raise ValueError(f"rigid = {self.rigid}: must be 0 or 1")
         if not (math.isfinite(self.h_max[0]) and self.h_max[0] > 0):
-            raise ValueError(f"{self.instance_name}: h_max = {self.h_max[0]}: must be finite and > 0")
+            raise ValueError(f"h_max = {self.h_max[0]}: must be finite and > 0")
         if not (np.all(np.isfinite(self.q0)) and np.all(np.isfinite(self.qd0))):
-            raise ValueError(f"{self.instance_name}: q0 and qd0 must be finite")
-        q, qd = self.model.initial_state(self.q0, self.qd0)
-        self._publish(q, qd)
+            raise ValueError("q0 and qd0 must be finite")
+        robot = Robot(RobotParameters(**{k: float(v[0]) for k, v in self.robot_parameters.items()}))
+        self.model = PlantModel(robot, rigid=bool(self.rigid), damping=float(self.damping[0]))
+        self._publish(*self.model.initial_state(self.q0, self.qd0))
 
-    def do_step(self, current_time, step_size):
-        if not step_size > 0:
-            return self.fail(f"step size {step_size} at t = {current_time} s: must be > 0")
-        F = self.F.copy()
-        if not np.all(np.isfinite(F)):
-            return self.fail(f"non-finite input F at t = {current_time} s")
-        try:
-            q, qd = self.model.advance(self.q.copy(), self.qd.copy(), F, step_size, self.h_max[0])
-            self._publish(q, qd)
-        except (NonFiniteStateError, np.linalg.LinAlgError) as error:
-            return self.fail(f"the step from t = {current_time:.9g} s to {current_time + step_size:.9g} s "
-                             f"failed: {error}")
-        return True
+    def step(self, current_time, step_size):
+        if not np.all(np.isfinite(self.F)):
+            raise ValueError("the input F is not finite")
+        q, qd = self.model.advance(self.q.copy(), self.qd.copy(), self.F.copy(), step_size, self.h_max[0])
+        self._publish(q, qd)
 
     def _publish(self, q, qd):
         """Set every output from the state (q, qd) and the input held."""
