@@ -49,17 +49,24 @@ def _fail(arguments: argparse.Namespace, error: BaseException, code: int) -> int
     return code
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors on one line (exit code 2)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument("--debug", action="store_true", help="print the traceback of a failure")
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="master",
         description="Fixed-step co-simulation master for FMI 2.0 FMUs described by SSP 1.0.",
         epilog="exit codes: 0 done, 2 bad input or usage, 3 stopped by an FMU (results kept), "
                "4 stopped by an observer (results kept), 130 interrupted, 1 other failure")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.set_defaults(handler=lambda _: parser.print_help() or EXIT_BAD_INPUT, debug=False)
-    commands = parser.add_subparsers(title="commands")
+    commands = parser.add_subparsers(title="commands", parser_class=_Parser)
 
     run_parser = commands.add_parser("run", parents=[common], help="run a scenario",
                                      description="Run an SSP scenario (.ssp archive or unpacked folder).")

@@ -15,7 +15,7 @@ from .algorithms import ALGORITHMS, AlgebraicLoopError, Edge, algorithm_named
 from .description import Connection, Parameter, SystemDescription
 from .errors import Problem, SspError
 from .fmus import FmuInterface, Variable, load_fmu
-from .ssp import open_scenario, parse_value, read_system
+from .ssp import open_scenario, parse_value, read_system, read_system_leniently
 
 DEFAULT_ALGORITHM = "gauss-seidel"
 CAUSALITY_OF_KIND = {"input": "input", "output": "output", "parameter": "parameter",
@@ -86,15 +86,19 @@ class RunPlan:
 
 def read_scenario(scenario: Path, workdir: Path) -> SystemDescription:
     """Open (unpack into `workdir` if an archive) and read the scenario's SSD."""
-    root = open_scenario(scenario, workdir)
-    name = scenario.stem if scenario.is_file() else scenario.resolve().name
-    return read_system(root, name)
+    return read_system(open_scenario(scenario, workdir), _scenario_name(scenario))
+
+
+def _scenario_name(scenario: Path) -> str:
+    return scenario.stem if scenario.is_file() else scenario.resolve().name
 
 
 def prepare(scenario: Path, workdir: Path, options: RunOptions) -> RunPlan:
     """Read, unpack and validate everything; raise SspError listing every problem."""
-    description = read_scenario(scenario, workdir)
-    fmus, problems = _load_fmus(description, workdir)
+    description, problems = read_system_leniently(open_scenario(scenario, workdir),
+                                                   _scenario_name(scenario))
+    fmus, fmu_problems = _load_fmus(description, workdir)
+    problems.extend(fmu_problems)
     couplings = _couplings(description, fmus, problems)
     parameters = _parameters(description, fmus, options.overrides, problems)
     experiment = _experiment(description, options, problems)

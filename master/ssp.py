@@ -47,7 +47,17 @@ def open_scenario(scenario: Path, workdir: Path) -> Path:
 
 
 def read_system(root: Path, name: str) -> SystemDescription:
-    """Read and check root/SystemStructure.ssd and the files it references."""
+    """Read and check root/SystemStructure.ssd and the files it references; SspError lists
+    every problem."""
+    description, problems = read_system_leniently(root, name)
+    if problems:
+        raise SspError(problems)
+    return description
+
+
+def read_system_leniently(root: Path, name: str) -> tuple[SystemDescription, list[Problem]]:
+    """The description and the problems found in it, so that later checks can add theirs.
+    Raises SspError at once when the SSD cannot be read at all (XML, namespace, schema)."""
     ssd = _scenario_file(root, SSD_NAME, SSD_NAME)
     document = read_xml(ssd, SSD_NAME)
     expected = tag("ssd", "SystemStructureDescription")
@@ -59,10 +69,7 @@ def read_system(root: Path, name: str) -> SystemDescription:
         raise SspError(problems)
     reader = _SsdReader(root)
     description = reader.read(document, name)
-    problems = reader.problems + _unexpected_files(root, reader.referenced)
-    if problems:
-        raise SspError(problems)
-    return description
+    return description, reader.problems + _unexpected_files(root, reader.referenced)
 
 
 class _SsdReader:
@@ -135,7 +142,8 @@ class _SsdReader:
         try:
             path = _scenario_file(self.root, relative, f"{what} {relative!r}")
         except SspError as error:
-            self.problems.extend(Problem(where(file, element), p.message) for p in error.problems)
+            self.problems.extend(Problem(where(file, element), f"{p.location} {p.message}")
+                                 for p in error.problems)
             return self.root / "missing"
         self.referenced.add(path)
         return path
