@@ -49,7 +49,6 @@ from .robot import N_Q, N_RIGID, Robot
 PAPER_DELTA_I = (20.0, 20.0, 20.0)
 PAPER_DTHETA = (math.pi / 6.0, math.pi / 4.0, -math.pi / 6.0)
 REDUNDANT = slice(2, 5)  # u_r3, u_r4, u_r5
-SOLVED = (0, 1, 5)       # u_r1, u_r2, u_r6
 
 
 class TrackerParameterError(ValueError):
