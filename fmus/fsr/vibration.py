@@ -1,0 +1,344 @@
+"""Vibration control of Secs. V and VI: time-varying discrete LQR with disturbance
+compensation, sample by sample.
+
+At sample k (period T [s]) with the rigid state q_r(k), qd_r(k) and the elastic state
+x(k) = [xi1, xi2, xi1', xi2'] (20,) [1, 1/s]:
+
+1. the design model (M, C, K_d) (each (10, 10)) of the chosen variant at the rigid state:
+     0  Eq. (51):  (M_e,  C_e,  K_e)
+     1  Eq. (64):  (M_e*, C_e,  K_e)            (the paper's final scheme)
+     2  Eqs. (62)-(63): (M_e*, C_e*, K_e*)
+2. A = [[0, I], [-M^-1 K_d, -M^-1 C]] (20, 20), B = [[0], [M^-1]] (20, 10), Eq. (54);
+   the zero-order-hold pair Ahat = e^{AT}, Bhat = int_0^T e^{As} ds B (Eq. 53, ERRATA 16)
+   from the exponential of [[A, B], [0, 0]] T;
+3. Khat (20, 20) of the discrete algebraic Riccati equation (57), the gain
+   Kgain = (R + Bhat^T Khat Bhat)^-1 Bhat^T Khat Ahat (10, 20) of Eq. (56) (ERRATA 17),
+   Q_ee = u(k) = -Kgain x(k) (10,) [N, N m];
+4. Q_er(k) (10,) = d_r of Eq. (50) (qdd_r(k-1) as estimate) or Eq. (59) (u_r(k)), or 0;
+5. the actuator moments tau (10,) [N m] with G_i tau_i = Q_e,i + Phi_i'(L_i) M_{i+1}
+   (Eqs. 16, A7-A8): the tracker's joint torques M2, M3 already load the elastic rows
+   with -Phi_i'(L_i) M_{i+1}, so the moments supply the rest of Q_e = Q_er + Q_ee.
+
+The Riccati equation is solved by Newton's method (Hewer's iteration, in residual form)
+started from the previous sample's Khat; every solution is checked: its relative
+residual ||Res(Khat)||_F / ||Khat||_F of Eq. (57) must fall below RICCATI_TOLERANCE and
+Ahat - Bhat Kgain must be Schur stable, else (and at the first sample) scipy's
+solve_discrete_are is used and its solution checked the same way.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .partition import Partition
+from .robot import N_RIGID, Robot
+from .vibration_model import DesignModel
+
+N_E = 10          # elastic coordinates, xi1 (5) and xi2 (5)
+N_X = 2 * N_E     # LQR state x = [xi, xi']
+#: accepted relative residual ||Res||_F / ||Khat||_F of the Riccati equation (57); scipy's
+#: own solutions reach about 1e-12 here, and one Newton step from the last sample's Khat
+#: almost always reaches this
+RICCATI_TOLERANCE = 1e-10
+#: Newton (Hewer) steps tried from the warm start before falling back to scipy
+NEWTON_STEPS = 4
+#: squarings of the Stein doubling before the closed loop is declared not Schur stable
+DOUBLING_STEPS = 40
+
+DESIGN_MODELS = {0: "Eq. (51): M_e, C_e, K_e", 1: "Eq. (64): M_e*, C_e, K_e",
+                 2: "Eqs. (62)-(63): M_e*, C_e*, K_e*"}
+COMPENSATIONS = {0: "none", 1: "Eq. (50) with qdd_r(k-1)", 2: "Eq. (59) with u_r(k)"}
+STATE_SOURCES = {0: "sensor readings w, w' through Eq. (11)", 1: "q, qd"}
+
+
+class LqrParameterError(ValueError):
+    """A setting of the vibration controller is out of its range."""
+
+
+class LqrNumericalError(ArithmeticError):
+    """The controller produced a non-finite number or an unsolvable Riccati equation."""
+
+
+@dataclass(frozen=True)
+class LqrSettings:
+    """The controller's parameters (SPEC section 3, Eq. 72).
+
+    enabled: 0 gives zero moments. compensation: see COMPENSATIONS. design_model: see
+    DESIGN_MODELS. q_weight_xi1, q_weight_xi2, q_weight_xi1d, q_weight_xi2d: the diagonal of
+    Q (Eq. 72, ERRATA 19) on xi1, xi2 [1/m^2-like, per modal coordinate] and their rates.
+    r_weight: R = r_weight I (10, 10). gain_update_period [s]: the gain is recomputed at
+    the first sample and then whenever this much time has passed (0: every sample).
+    state_source: see STATE_SOURCES.
+    """
+
+    enabled: int = 1
+    compensation: int = 2
+    design_model: int = 1
+    q_weight_xi1: float = 2.0e4
+    q_weight_xi2: float = 1.0e4
+    q_weight_xi1d: float = 2.0e4
+    q_weight_xi2d: float = 1.0e4
+    r_weight: float = 1.0
+    gain_update_period: float = 0.0
+    state_source: int = 0
+
+    def __post_init__(self):
+        for name, allowed in (("enabled", (0, 1)), ("compensation", COMPENSATIONS),
+                              ("design_model", DESIGN_MODELS), ("state_source", STATE_SOURCES)):
+            if getattr(self, name) not in allowed:
+                raise LqrParameterError(f"{name} = {getattr(self, name)!r}: must be one of "
+                                        f"{sorted(allowed)}")
+        for name in ("q_weight_xi1", "q_weight_xi2", "q_weight_xi1d", "q_weight_xi2d"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise LqrParameterError(f"{name} = {getattr(self, name)!r}: must be finite, >= 0")
+        if not (np.isfinite(self.r_weight) and self.r_weight > 0):
+            raise LqrParameterError(f"r_weight = {self.r_weight!r}: must be finite and > 0")
+        if not (np.isfinite(self.gain_update_period) and self.gain_update_period >= 0):
+            raise LqrParameterError(
+                f"gain_update_period = {self.gain_update_period!r} s: must be finite and >= 0")
+
+    def weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """Q (20, 20) and R (10, 10) of Eqs. (55), (72)."""
+        q = np.repeat([self.q_weight_xi1, self.q_weight_xi2, self.q_weight_xi1d,
+                       self.q_weight_xi2d], N_E // 2)
+        return np.diag(q), self.r_weight * np.eye(N_E)
+
+
+# ---------------------------------------------------------------------------- the design model
+def design_matrices(blocks: Partition, design_model: int):
+    """(M, C, K_d) (each (10, 10)) of the design model 0, 1 or 2 (DESIGN_MODELS)."""
+    if design_model == 0:
+        return blocks.M_e, blocks.C_e, blocks.K_e
+    M_star, C_star, K_star = blocks.modified()
+    if design_model == 1:
+        return M_star, blocks.C_e, blocks.K_e
+    return M_star, C_star, K_star
+
+
+def state_space(M, C, K_d):
+    """A (20, 20) [1, 1/s, 1/s^2] and B (20, 10) [1/kg-like] of Eq. (54)."""
+    Minv = np.linalg.inv(M)
+    A = np.zeros((N_X, N_X))
+    A[:N_E, N_E:] = np.eye(N_E)
+    A[N_E:, :N_E] = -Minv @ K_d
+    A[N_E:, N_E:] = -Minv @ C
+    B = np.zeros((N_X, N_E))
+    B[N_E:] = Minv
+    return A, B
+
+
+def zero_order_hold(A, B, T: float):
+    """Ahat = e^{AT} (20, 20), Bhat = int_0^T e^{As} ds B (20, 10): Eq. (53), ERRATA 16,
+    from the exponential of the augmented matrix [[A, B], [0, 0]] T (valid for singular A)."""
+    n, m = B.shape
+    augmented = np.zeros((n + m, n + m))
+    augmented[:n, :n] = A * T
+    augmented[:n, n:] = B * T
+    E = scipy.linalg.expm(augmented)
+    return E[:n, :n], E[:n, n:]
+
+
+# ---------------------------------------------------------------------------- Riccati, gain
+def riccati_residual(Ahat, Bhat, Q, R, Khat):
+    """Res = Ahat^T Khat Ahat - Khat - Ahat^T Khat Bhat (R + Bhat^T Khat Bhat)^-1 Bhat^T Khat
+    Ahat + Q of Eq. (57) (20, 20), with the gain (10, 20) of Eq. (56) at this Khat."""
+    KA, KB = Khat @ Ahat, Khat @ Bhat
+    S = R + Bhat.T @ KB
+    gain = np.linalg.solve(S, KB.T @ Ahat)
+    residual = Ahat.T @ KA - Khat - (KB.T @ Ahat).T @ gain + Q
+    return 0.5 * (residual + residual.T), gain
+
+
+def relative_residual(residual, Khat) -> float:
+    """||Res||_F / ||Khat||_F."""
+    return float(np.linalg.norm(residual) / np.linalg.norm(Khat))
+
+
+def solve_stein(Acl, W):
+    """X with X = Acl^T X Acl + W (20, 20), by doubling (X = sum_j Acl^jT W Acl^j);
+    None when Acl is not Schur stable (the powers of Acl do not decay)."""
+    X, power = W, Acl
+    for _ in range(DOUBLING_STEPS):
+        X = X + power.T @ (X @ power)
+        power = power @ power
+        flat = power.ravel()
+        size = flat @ flat  # ||Acl^(2^j)||_F^2
+        if size < 1e-18:
+            return X + power.T @ (X @ power)
+        if not size < 1e24:
+            return None
+    return None
+
+
+def spectral_radius(matrix) -> float:
+    """max |eig| of a square matrix."""
+    return float(np.abs(np.linalg.eigvals(matrix)).max())
+
+
+@dataclass(frozen=True)
+class RiccatiSolution:
+    """Khat (20, 20) of Eq. (57), the gain Kgain (10, 20) of Eq. (56), the relative
+    residual of the returned Khat, rho = spectral radius of Ahat - Bhat Kgain, how many
+    Newton steps were taken, and whether scipy's solver was used."""
+
+    Khat: np.ndarray
+    gain: np.ndarray
+    residual: float
+    rho: float
+    newton_steps: int
+    used_scipy: bool
+
+
+class RiccatiSolver:
+    """Eq. (57) warm-started from the last solution (see the module docstring)."""
+
+    def __init__(self, Q, R, tolerance: float = RICCATI_TOLERANCE):
+        self.Q, self.R, self.tolerance = Q, R, tolerance
+        self._last: np.ndarray | None = None
+
+    def solve(self, Ahat, Bhat) -> RiccatiSolution:
+        if self._last is not None:
+            solution = self._newton(Ahat, Bhat, self._last)
+            if solution is not None and solution.rho < 1.0:
+                self._last = solution.Khat
+                return solution
+        return self._scipy(Ahat, Bhat)
+
+    def _newton(self, Ahat, Bhat, Khat):
+        """Hewer's iteration in residual form: Acl = Ahat - Bhat Kgain(Khat),
+        Delta = Acl^T Delta Acl + Res(Khat), Khat <- Khat + Delta; quadratic convergence."""
+        for step in range(NEWTON_STEPS + 1):
+            residual, gain = riccati_residual(Ahat, Bhat, self.Q, self.R, Khat)
+            size = relative_residual(residual, Khat)
+            if size < self.tolerance:
+                rho = spectral_radius(Ahat - Bhat @ gain)
+                return RiccatiSolution(Khat, gain, size, rho, step, False)
+            if step == NEWTON_STEPS:
+                return None
+            delta = solve_stein(Ahat - Bhat @ gain, residual)
+            if delta is None:
+                return None
+            Khat = Khat + delta
+            Khat = 0.5 * (Khat + Khat.T)
+
+    def _scipy(self, Ahat, Bhat) -> RiccatiSolution:
+        try:
+            Khat = scipy.linalg.solve_discrete_are(Ahat, Bhat, self.Q, self.R)
+        except (np.linalg.LinAlgError, ValueError) as error:
+            raise LqrNumericalError(f"Riccati equation (57) unsolvable: {error}") from error
+        residual, gain = riccati_residual(Ahat, Bhat, self.Q, self.R, Khat)
+        size = relative_residual(residual, Khat)
+        if not np.isfinite(size):
+            raise LqrNumericalError("Riccati equation (57): scipy returned a non-finite Khat")
+        # scipy is the reference: accept its answer, then sharpen it by Newton when it can
+        sharpened = self._newton(Ahat, Bhat, Khat) if size >= self.tolerance else None
+        if sharpened is None:
+            rho = spectral_radius(Ahat - Bhat @ gain)
+            sharpened = RiccatiSolution(Khat, gain, size, rho, 0, True)
+        self._last = sharpened.Khat
+        return RiccatiSolution(sharpened.Khat, sharpened.gain, sharpened.residual,
+                               sharpened.rho, sharpened.newton_steps, True)
+
+
+# ---------------------------------------------------------------------------- sensors, actuators
+class Collocation:
+    """The sensors (Eq. 11) and actuators (Eqs. 16, A7-A8) of one robot's arms."""
+
+    def __init__(self, robot: Robot):
+        arms = robot.arms
+        self._sensor_inverse = [np.linalg.inv(arm.Phi_st) for arm in arms]   # (5, 5) each
+        self._actuator_inverse = [np.linalg.inv(arm.ddPhi_st.T) for arm in arms]
+        self._joint_slope = [arm.dPhi_L for arm in arms]                    # Phi_i'(L_i)
+
+    def modal_state(self, w1, w2, w1d, w2d) -> np.ndarray:
+        """x = [xi1, xi2, xi1', xi2'] (20,) from the readings w_i = Phi_st,i xi_i (5,) [m]
+        and their rates [m/s], Eq. (11)."""
+        S1, S2 = self._sensor_inverse
+        return np.concatenate([S1 @ w1, S2 @ w2, S1 @ w1d, S2 @ w2d])
+
+    def moments(self, Q_e, M_joint) -> np.ndarray:
+        """tau (10,) [N m] with G_i tau_i = Q_e,i + Phi_i'(L_i) M_{i+1}: Q_e (10,), M_joint =
+        [M2, M3] [N m] the tracker's joint torques."""
+        return np.concatenate([
+            inverse @ (Q_e[5 * i:5 * i + 5] + slope * M_joint[i])
+            for i, (inverse, slope) in enumerate(zip(self._actuator_inverse, self._joint_slope))])
+
+
+# ---------------------------------------------------------------------------- the controller
+@dataclass(frozen=True)
+class LqrOutput:
+    """One sample's result: tau (10,) [N m], Q_er (10,), Q_ee (10,) [N, N m], rho the
+    spectral radius of Ahat - Bhat Kgain of the gain in use, residual the Riccati relative
+    residual of that gain's Khat (both 0 while disabled)."""
+
+    tau: np.ndarray
+    Q_er: np.ndarray
+    Q_ee: np.ndarray
+    rho: float
+    residual: float
+
+
+class VibrationController:
+    """The LQR of Secs. V-VI with its state between samples (warm start, gain in use)."""
+
+    def __init__(self, robot: Robot, settings: LqrSettings, design: DesignModel | None = None):
+        self.settings = settings
+        self.design = design or DesignModel(robot)
+        self.collocation = Collocation(robot)
+        Q, R = settings.weights()
+        self.riccati = RiccatiSolver(Q, R)
+        self._gain_time: float | None = None
+        self._gain = np.zeros((N_E, N_X))
+        self._rho = self._residual = 0.0
+
+    def elastic_state(self, q, qd, w1, w2, w1d, w2d) -> np.ndarray:
+        """x (20,) from q, qd (16,) or from the sensors, per settings.state_source."""
+        if self.settings.state_source == 1:
+            return np.concatenate([q[N_RIGID:], qd[N_RIGID:]])
+        return self.collocation.modal_state(w1, w2, w1d, w2d)
+
+    def gain_due(self, t: float, T: float) -> bool:
+        """Whether the gain is recomputed at t_k = t (half a sample of tolerance)."""
+        return (self._gain_time is None
+                or t - self._gain_time >= self.settings.gain_update_period - 0.5 * T)
+
+    def update_gain(self, blocks: Partition, T: float, t: float) -> None:
+        """Eqs. (53)-(57) at the design point of `blocks`."""
+        A, B = state_space(*design_matrices(blocks, self.settings.design_model))
+        Ahat, Bhat = zero_order_hold(A, B, T)
+        solution = self.riccati.solve(Ahat, Bhat)
+        self._gain, self._residual, self._rho = solution.gain, solution.residual, solution.rho
+        self._gain_time = t
+
+    def compensation(self, blocks: Partition, qdd_r, u_r) -> np.ndarray:
+        """Q_er (10,) [N, N m]: 0, Eq. (50) with qdd_r (6,) or Eq. (59) with u_r (6,)."""
+        if self.settings.compensation == 0:
+            return np.zeros(N_E)
+        return blocks.d_r(qdd_r if self.settings.compensation == 1 else u_r)
+
+    def design_acceleration(self, qdd_r, u_r):
+        """The rigid acceleration of K_M, K_M^e in the design model: the one the compensation
+        uses, qdd_r(k-1) for Eq. (50), else the tracker's u_r(k) (Eqs. 35, 59)."""
+        return qdd_r if self.settings.compensation == 1 else u_r
+
+    def step(self, t: float, T: float, q, qd, qdd_r, u_r, M_joint,
+             w1=None, w2=None, w1d=None, w2d=None) -> LqrOutput:
+        """One sample at t_k = t [s] with period T [s]. q, qd (16,) (the rigid state always,
+        xi when state_source = 1), qdd_r (6,) the last measured rigid acceleration, u_r (6,)
+        the tracker's command, M_joint = [M2, M3] [N m], w1, w2, w1d, w2d (5,) the sensors."""
+        if not self.settings.enabled:
+            zero = np.zeros(N_E)
+            return LqrOutput(zero, zero, zero, 0.0, 0.0)
+        q_r, qd_r = q[:N_RIGID], qd[:N_RIGID]
+        blocks = self.design.blocks(q_r, qd_r, self.design_acceleration(qdd_r, u_r))
+        if self.gain_due(t, T):
+            self.update_gain(blocks, T, t)
+        x = self.elastic_state(q, qd, w1, w2, w1d, w2d)
+        Q_ee = -self._gain @ x
+        Q_er = self.compensation(blocks, qdd_r, u_r)
+        tau = self.collocation.moments(Q_er + Q_ee, M_joint)
+        if not np.all(np.isfinite(tau)):
+            raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
+        return LqrOutput(tau, Q_er, Q_ee, self._rho, self._residual)

@@ -1,0 +1,140 @@
+"""The blocks of Eqs. (21)-(22) at one rigid state in a few microseconds, identified once
+from `fsr.partition` (and so from `fsr.robot`: one model, nothing transcribed).
+
+`fsr.partition.partition` evaluates the full model on 61 configurations (about 0.4 ms);
+the vibration controller needs the blocks every sample. They have a fixed structure in
+the rigid state q_r = [x0, y0, th0..th3], qd_r, qdd_r, which follows from the kinetic
+energy (Eq. 13) being a sum of squared velocities of points whose position vectors are
+rotations Rot(th_i) of constants: every block entry is a trigonometric polynomial
+
+    f(q_r, qd_r, qdd_r) = sum_m c_m phi_m(th) p(qd_r, qdd_r),
+
+phi = [1, cos th_i, sin th_i, cos(th_i - th_j), sin(th_i - th_j)] (i < j; 21 functions),
+p a monomial of the kind each block has (w = [th0', .., th3']: a translation of the base
+does not enter the velocity terms):
+
+  group        blocks                          p
+  "mass"       M_r, M_re, M_e                   1
+  "gyro"       C_re, C_e (d h / d xi')          w[k]              (linear in the rates)
+  "centrifugal" C_r qd_r, C_er qd_r, K_C, K_C^e  w[k] w[l]         (quadratic)
+  "inertial"   K_M, K_M^e                       qdd_r[k]          (linear)
+
+The coefficients c are fitted by least squares to `partition()` at random rigid states
+when the model is built. The fit must reproduce the samples to rounding (relative
+residual below FIT_TOLERANCE, checked); otherwise the structure above does not hold for
+the model and construction fails rather than hand out approximate blocks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .partition import Partition, partition
+from .robot import N_RIGID, Robot
+
+#: the largest relative misfit (per group, Frobenius) accepted when identifying the blocks
+FIT_TOLERANCE = 1e-11
+#: random rigid states used for the fit (the largest group has 4 * 5 / 2 * 21 = 210 terms)
+FIT_SAMPLES = 320
+
+_PAIRS = [(i, j) for i in range(4) for j in range(i + 1, 4)]
+#: the arguments th_i and th_i - th_j as rows of a (10, 4) matrix acting on th
+_ARGUMENTS = np.vstack([np.eye(4)] + [np.eye(4)[i] - np.eye(4)[j] for i, j in _PAIRS])
+_ANGLE_RATES = slice(2, N_RIGID)  # the velocity terms do not depend on x0', y0'
+_UPPER = np.triu_indices(N_RIGID - 2)
+
+_N_TRIG = 1 + 2 * _ARGUMENTS.shape[0]
+# (fields of Partition, group name) in the order of the monomials p, and how many of them
+_GROUPS = (
+    (("M_r", "M_re", "M_e"), "mass"),
+    (("C_re", "C_e"), "gyro"),
+    (("Cqd_r", "Cqd_er", "K_C", "K_Ce"), "centrifugal"),
+    (("K_M", "K_Me"), "inertial"),
+)
+_GROUP_MONOMIALS = (1, 4, 10, N_RIGID)
+
+
+class DesignModelFitError(RuntimeError):
+    """The blocks of the model are not the trigonometric polynomials this module assumes."""
+
+
+def trig_basis(theta: np.ndarray) -> np.ndarray:
+    """phi(th) (..., 21) for the absolute angles th = [th0, th1, th2, th3] (..., 4) [rad]."""
+    arguments = theta @ _ARGUMENTS.T
+    one = np.ones(theta.shape[:-1] + (1,))
+    return np.concatenate([one, np.cos(arguments), np.sin(arguments)], axis=-1)
+
+
+def monomials(qd_r: np.ndarray, qdd_r: np.ndarray) -> np.ndarray:
+    """p = [1, w (4), w_k w_l (k <= l, 10), qdd_r (6)] (..., 21) of all groups, in the order
+    of _GROUPS, from qd_r (..., 6) [m/s, rad/s] and qdd_r (..., 6) [m/s^2, rad/s^2]."""
+    w = qd_r[..., _ANGLE_RATES]
+    w2 = (w[..., :, None] * w[..., None, :])[..., _UPPER[0], _UPPER[1]]
+    one = np.ones(qd_r.shape[:-1] + (1,))
+    return np.concatenate([one, w, w2, qdd_r], axis=-1)
+
+
+def features(q_r: np.ndarray, qd_r: np.ndarray, qdd_r: np.ndarray) -> np.ndarray:
+    """All products p_k phi_m (..., 21 * 21), group after group (see _GROUP_MONOMIALS)."""
+    p, phi = monomials(qd_r, qdd_r), trig_basis(q_r[..., 2:])
+    return (p[..., :, None] * phi[..., None, :]).reshape(p.shape[:-1] + (-1,))
+
+
+@dataclass(frozen=True)
+class _Field:
+    name: str
+    shape: tuple[int, ...]
+    span: slice  # where the field lies in the flat vector of all entries
+
+
+class DesignModel:
+    """Blocks of Eqs. (21)-(22) of one robot, evaluated from fitted coefficients.
+
+    `blocks(q_r, qd_r, qdd_r)` returns the same `fsr.partition.Partition` that
+    `partition(robot, q_r, qd_r, qdd_r)` returns, to rounding (relative 1e-12).
+    """
+
+    def __init__(self, robot: Robot, samples: int = FIT_SAMPLES, seed: int = 0):
+        self.robot = robot
+        rng = np.random.default_rng(seed)
+        q_r = np.column_stack([rng.normal(0.0, 10.0, (samples, 2)),
+                               rng.uniform(-np.pi, np.pi, (samples, 4))])
+        qd_r = rng.normal(0.0, 1.0, (samples, N_RIGID))
+        qdd_r = rng.normal(0.0, 1.0, (samples, N_RIGID))
+        parts = [partition(robot, *state) for state in zip(q_r, qd_r, qdd_r)]
+        all_features = features(q_r, qd_r, qdd_r)
+        self._steps, self._fields = [], []
+        feature_start = entry_start = 0
+        for (names, _), count in zip(_GROUPS, _GROUP_MONOMIALS):
+            columns = slice(feature_start, feature_start + count * _N_TRIG)
+            targets = np.stack([np.concatenate([getattr(p, f).ravel() for f in names])
+                                for p in parts])
+            coefficients = np.linalg.lstsq(all_features[:, columns], targets, rcond=None)[0]
+            misfit = (np.linalg.norm(all_features[:, columns] @ coefficients - targets)
+                      / np.linalg.norm(targets))
+            if not misfit < FIT_TOLERANCE:
+                raise DesignModelFitError(
+                    f"design-model blocks {names}: trigonometric fit misfit {misfit:.2e} "
+                    f"> {FIT_TOLERANCE:.0e}; the model's structure has changed")
+            entries = slice(entry_start, entry_start + targets.shape[1])
+            self._steps.append((columns, coefficients, entries))
+            for f in names:
+                shape = getattr(parts[0], f).shape
+                size = int(np.prod(shape))
+                self._fields.append(_Field(f, shape, slice(entry_start, entry_start + size)))
+                entry_start += size
+            feature_start = columns.stop
+        self._n_entries = entry_start
+        self._K = parts[0].K
+
+    def blocks(self, q_r, qd_r, qdd_r) -> Partition:
+        """The Partition (Eqs. 21-22, Appendix B) at q_r (6,) [m, rad], qd_r (6,) [m/s, rad/s],
+        qdd_r (6,) [m/s^2, rad/s^2], the acceleration used in K_M and K_M^e."""
+        qdd_r = np.asarray(qdd_r, float)
+        f = features(np.asarray(q_r, float), np.asarray(qd_r, float), qdd_r)
+        flat = np.empty(self._n_entries)
+        for columns, coefficients, entries in self._steps:
+            np.matmul(f[columns], coefficients, out=flat[entries])
+        values = {field.name: flat[field.span].reshape(field.shape) for field in self._fields}
+        return Partition(K=self._K, qdd_r=qdd_r, **values)
