@@ -15,6 +15,7 @@ import time as clock
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from functools import cache
 
 import numpy as np
 from fmpy.fmi1 import FMICallException
@@ -75,9 +76,20 @@ class FmuLog:
         if status > 0:
             self._pending[name].append(text)
 
+    def clear(self) -> None:
+        """Forget what earlier runs left."""
+        self._pending.clear()
+
     def take(self, instance: str) -> tuple[str, ...]:
         """Warnings and errors `instance` logged since the last take."""
         return tuple(self._pending.pop(instance, []))
+
+
+@cache
+def shared_fmu_log() -> FmuLog:
+    """The one FmuLog of the process: the C callbacks it hands to the FMUs must outlive every
+    FMU library, which stays loaded until the process ends (see Instance.free)."""
+    return FmuLog()
 
 
 class Instance:
@@ -191,7 +203,8 @@ def run(plan: RunPlan, observers: Sequence[Observer] = ()) -> Outcome:
     experiment = plan.experiment
     for observer in observers:
         observer.on_start(plan.description, plan.variables, experiment)
-    log = FmuLog()
+    log = shared_fmu_log()
+    log.clear()
     slot_of = slots(plan)
     instances: list[Instance] = []
     values = np.zeros(len(slot_of))

@@ -1,0 +1,98 @@
+"""The CLI end to end, through a subprocess as a user calls it."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import master
+from master.pack import pack_scenarios
+
+
+def master_command(*arguments: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "master", *arguments], cwd=cwd, capture_output=True,
+                          text=True, timeout=120)
+
+
+@pytest.fixture
+def archive(kit, chain, fmu_dir, tmp_path) -> Path:
+    chain.ssv["integrator"] = ("integrator.ssv", {"x0": 2.0})
+    return kit.zip_folder(chain.write(tmp_path / "chain", fmu_dir), tmp_path / "chain.ssp")
+
+
+def test_run_writes_results_summary_and_plot(archive, kit, tmp_path):
+    done = master_command("run", str(archive), "--out", "out", "--algorithm", "jacobi", "--step", "0.05",
+                          "--set", "gain.k=3", "--plot", "gain.*", "--output", "clock.t",
+                          "--output", "gain.y", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    assert "chain: completed" in done.stdout
+    header, rows = kit.read_results(tmp_path / "out" / "results.csv")
+    assert header == ["time", "clock.t", "gain.y"] and len(rows) == 21
+    assert [row[2] for row in rows[2:]] == [3 * row[1] for row in rows[1:-1]]  # Jacobi, k = 3
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["steps"] == 20
+    assert summary["algorithm"] == "jacobi" and summary["step_size"] == 0.05
+    assert summary["metrics"]["plots"]["files"] == ["plot_1.png"]
+    assert (tmp_path / "out" / "plot_1.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_run_stopped_by_an_fmu_exits_3_with_results_kept(kit, fmu_dir, tmp_path):
+    scenario = (kit.Scenario().add("clock", "MtClock").add("faulty", "MtFaulty", fail_at=0.25, mode=1)
+                .connect("clock.t", "faulty.u")).write(tmp_path / "faulty", fmu_dir)
+    done = master_command("run", str(scenario), "--quiet", cwd=tmp_path)
+    assert done.returncode == 3
+    assert done.stderr.count("\n") == 1
+    assert "faulty: fmi2DoStep returned Discard at t=0.30000000000000004 s" in done.stderr
+    assert "discarding at t=0.30000000000000004" in done.stderr
+    out = tmp_path / "results" / "faulty"
+    _, rows = kit.read_results(out / "results.csv")
+    assert rows[-1][0] == pytest.approx(0.3)
+    assert json.loads((out / "summary.json").read_text())["status"] == "stopped by FMU"
+    assert "discarding" in (out / "fmu.log").read_text()
+
+
+def test_validate_and_info(archive, tmp_path):
+    done = master_command("validate", str(archive), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "valid; 3 components, 2 connections, 10 steps of 0.1 s with gauss-seidel in the order " \
+           "clock -> gain -> integrator" in done.stdout
+    done = master_command("info", str(archive), cwd=tmp_path)
+    assert done.returncode == 0
+    for text in ("gain: resources/MtGain.fmu", "clock.t -> gain.u", "gain.k = 2.0",
+                 "integrator.x0 = 2.0 (integrator.ssv:", "step 0.1 s"):
+        assert text in done.stdout
+    assert list(tmp_path.iterdir()) == [tmp_path / "chain", archive]  # nothing else written
+
+
+def test_bad_input_exit_2_one_line_and_traceback_only_with_debug(tmp_path):
+    (tmp_path / "broken.ssp").write_bytes(b"not a zip")
+    done = master_command("validate", "broken.ssp", cwd=tmp_path)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    done = master_command("validate", "--debug", "broken.ssp", cwd=tmp_path)
+    assert done.returncode == 2 and "Traceback" in done.stderr
+
+
+def test_usage_errors_help_and_version(tmp_path):
+    done = master_command("run", cwd=tmp_path)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+    assert master_command("run", "x.ssp", "--algorithm", "newton", cwd=tmp_path).returncode == 2
+    for command in ([], ["run"], ["validate"], ["info"], ["build"]):
+        assert master_command(*command, "--help", cwd=tmp_path).returncode == 0
+    done = master_command("--version", cwd=tmp_path)
+    assert done.returncode == 0 and done.stdout.strip() == f"master {master.__version__}"
+
+
+def test_pack_scenarios_from_folders_and_built_fmus(kit, chain, fmu_dir, tmp_path):
+    folder = tmp_path / "ssp" / "chain"
+    folder.mkdir(parents=True)
+    chain.ssv["gain"] = ("gain.ssv", {"k": 4.0})
+    (folder / "SystemStructure.ssd").write_text(chain.ssd())
+    (folder / "gain.ssv").write_text(kit.ssv_file({"k": 4.0}))
+    packed = pack_scenarios(tmp_path / "ssp", fmu_dir, tmp_path / "build" / "ssp")
+    assert packed == [tmp_path / "build" / "ssp" / "chain.ssp"]
+    done = master_command("validate", str(packed[0]), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
