@@ -1,0 +1,98 @@
+"""Issue 4 through FMPy: the FMU gives the numpy controller's moments for the same inputs,
+samples and holds, and rejects bad parameters at exitInitializationMode."""
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from fsr.robot import Robot, paper_initial_state
+from fsr.vibration import LqrSettings, VibrationController
+
+T = 1e-3
+
+
+@pytest.fixture(scope="module")
+def fmu(built_fmus, tmp_path_factory):
+    path = built_fmus["lqr"]
+    description = read_model_description(path)
+    return description, extract(path, unzipdir=tmp_path_factory.mktemp("lqr"))
+
+
+def instantiate(fmu, parameters):
+    description, folder = fmu
+    refs = {v.name: v.valueReference for v in description.modelVariables}
+    slave = FMU2Slave(guid=description.guid, unzipDirectory=folder, instanceName="lqr",
+                      modelIdentifier=description.coSimulation.modelIdentifier)
+    slave.instantiate(loggingOn=True)
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    for name, value in parameters.items():
+        if isinstance(value, int):
+            slave.setInteger([refs[name]], [value])
+        else:
+            slave.setReal([refs[name]], [value])
+    return slave, refs
+
+
+def sample_inputs(robot, k):
+    """Inputs of sample k: a moving, deflected robot near Eq. (67)."""
+    rng = np.random.default_rng(k)
+    q, qd = paper_initial_state()
+    q = q + np.r_[rng.normal(0, 0.01, 6), rng.normal(0, 0.005, 10)]
+    qd = qd + np.r_[rng.normal(0, 0.1, 6), rng.normal(0, 0.5, 10)]
+    arm1, arm2 = robot.arms
+    return {"q": q, "qd": qd, "qdd": rng.normal(0, 0.5, 6), "u_r": rng.normal(0, 0.5, 6),
+            "M_joint": rng.normal(0, 50, 2),
+            "w1": arm1.Phi_st @ q[6:11], "w2": arm2.Phi_st @ q[11:],
+            "w1d": arm1.Phi_st @ qd[6:11], "w2d": arm2.Phi_st @ qd[11:]}
+
+
+def set_vector(slave, refs, name, values):
+    slave.setReal([refs[f"{name}[{i + 1}]"] for i in range(len(values))], list(values))
+
+
+def get_vector(slave, refs, name, n):
+    return np.array(slave.getReal([refs[f"{name}[{i + 1}]"] for i in range(n)]))
+
+
+@pytest.mark.parametrize("parameters", [
+    {},                                                   # Eq. (59) + Eq. (64), sensors
+    {"compensation": 1, "design_model": 2, "state_source": 1},
+    {"compensation": 0, "design_model": 0, "gain_update_period": 0.0015},
+    {"enabled": 0},
+])
+def test_fmu_equals_numpy(fmu, parameters):
+    robot = Robot()
+    controller = VibrationController(robot, LqrSettings(**parameters))
+    slave, refs = instantiate(fmu, parameters)
+    slave.exitInitializationMode()
+    for k in range(3):
+        inputs = sample_inputs(robot, k)
+        for name in ("q", "qd", "qdd", "u_r", "w1", "w2", "w1d", "w2d"):
+            set_vector(slave, refs, name, inputs[name])
+        slave.setReal([refs["M2"], refs["M3"]], list(inputs["M_joint"]))
+        slave.doStep(k * T, T)
+        expected = controller.step(k * T, T, inputs["q"], inputs["qd"], inputs["qdd"],
+                                   inputs["u_r"], inputs["M_joint"], inputs["w1"],
+                                   inputs["w2"], inputs["w1d"], inputs["w2d"])
+        for name in ("tau", "Q_er", "Q_ee"):
+            got, want = get_vector(slave, refs, name, 10), getattr(expected, name)
+            assert np.allclose(got, want, rtol=1e-9, atol=1e-9 * (1 + np.abs(want).max())), name
+        assert slave.getReal([refs["rho"]])[0] == pytest.approx(expected.rho, rel=1e-12)
+        if parameters.get("enabled", 1):
+            assert np.abs(expected.tau).max() > 1.0 and 0.9 < expected.rho < 1.0
+        else:
+            assert not np.any(expected.tau)
+    slave.terminate()
+    slave.freeInstance()
+
+
+@pytest.mark.parametrize("name, value", [("r_weight", -1.0), ("design_model", 3),
+                                         ("EI1", 0.0)])
+def test_bad_parameter_rejected(fmu, capfd, name, value):
+    slave, _ = instantiate(fmu, {name: value})
+    with pytest.raises(FMICallException):
+        slave.exitInitializationMode()
+    log = capfd.readouterr().out
+    assert "lqr: bad parameter:" in log and f"{name} = " in log and "Traceback" not in log
