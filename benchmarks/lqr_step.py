@@ -1,0 +1,128 @@
+"""Per-sample cost of the vibration controller (issue 4), gains recomputed every sample.
+
+Replays 300 samples (T = 1 ms) of the LQR on the plant from Eq. (67) and times each part of
+fsr.vibration (design model, discretisation, Riccati, gain, compensation and moments), the
+whole VibrationController.step, and the FMU's doStep through FMPy. Prints microseconds per
+sample (median) and the machine. Run: .venv/bin/python benchmarks/lqr_step.py [--threads N]
+(--threads sets OPENBLAS_NUM_THREADS for a child run; small matrices are much faster on one).
+"""
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SAMPLES = 300
+T = 1e-3
+
+
+def measure():
+    import numpy as np
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from fsr import vibration as vib
+    from fsr.plant import PlantModel
+    from fsr.robot import Robot, paper_initial_state
+    from master.build import build_fmus, repository_root
+
+    robot = Robot()
+    plant = PlantModel(robot)
+    controller = vib.VibrationController(robot, vib.LqrSettings(state_source=1))
+    q, qd = paper_initial_state()
+    qdd = plant.acceleration(q, qd, np.zeros(16))
+    states = []
+    for k in range(SAMPLES):
+        states.append((q, qd, qdd[:6]))
+        out = controller.step(k * T, T, q, qd, qdd[:6], np.zeros(6), np.zeros(2))
+        F = np.zeros(16)
+        F[6:] = out.tau
+        q, qd = plant.advance(q, qd, F, T)
+        qdd = plant.acceleration(q, qd, F)
+
+    parts = {name: [] for name in ("design model", "discretisation", "Riccati", "gain",
+                                   "compensation", "total (parts)", "step()", "FMU doStep")}
+    fresh = vib.VibrationController(robot, vib.LqrSettings(state_source=1),
+                                    design=controller.design)
+    solver = fresh.riccati
+    zero = np.zeros(6)
+    for k, (q, qd, qdd_r) in enumerate(states):
+        t0 = time.perf_counter()
+        blocks = fresh.design.blocks(q[:6], qd[:6], fresh.design_acceleration(qdd_r, zero))
+        matrices = vib.design_matrices(blocks, 1)
+        t1 = time.perf_counter()
+        Ahat, Bhat = vib.zero_order_hold(*vib.state_space(*matrices), T)
+        t2 = time.perf_counter()
+        solution = solver.solve(Ahat, Bhat)
+        t3 = time.perf_counter()
+        Q_ee = -solution.gain @ np.concatenate([q[6:], qd[6:]])
+        t4 = time.perf_counter()
+        fresh.collocation.moments(fresh.compensation(blocks, qdd_r, zero) + Q_ee, np.zeros(2))
+        t5 = time.perf_counter()
+        if k:  # the first sample is scipy's cold start
+            for name, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t5 - t0)):
+                parts[name].append(dt)
+    whole = vib.VibrationController(robot, vib.LqrSettings(state_source=1),
+                                    design=controller.design)
+    for k, (q, qd, qdd_r) in enumerate(states):
+        t0 = time.perf_counter()
+        whole.step(k * T, T, q, qd, qdd_r, zero, np.zeros(2))
+        if k:
+            parts["step()"].append(time.perf_counter() - t0)
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = build_fmus(repository_root(), Path(folder), ["lqr"])[0]
+        description = read_model_description(path)
+        refs = {v.name: v.valueReference for v in description.modelVariables}
+        slave = FMU2Slave(guid=description.guid, unzipDirectory=extract(path),
+                          modelIdentifier=description.coSimulation.modelIdentifier,
+                          instanceName="lqr")
+        slave.instantiate()
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.setInteger([refs["state_source"]], [1])
+        slave.exitInitializationMode()
+        q_refs = [refs[f"q[{i}]"] for i in range(1, 17)] + [refs[f"qd[{i}]"] for i in range(1, 17)]
+        for k, (q, qd, _) in enumerate(states):
+            slave.setReal(q_refs, list(np.concatenate([q, qd])))
+            t0 = time.perf_counter()
+            slave.doStep(k * T, T)
+            if k:
+                parts["FMU doStep"].append(time.perf_counter() - t0)
+        slave.terminate()
+        slave.freeInstance()
+
+    print(f"machine: {platform.node()} {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores, {_cpu_model()}; python {platform.python_version()}, "
+          f"numpy {np.__version__}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+    print(f"{SAMPLES - 1} samples at T = {T} s, design model Eq. (64), compensation Eq. (59), "
+          "gains every sample; median [mean] microseconds per sample")
+    for name, values in parts.items():
+        print(f"  {name:16s} {1e6 * np.median(values):8.1f}  [{1e6 * np.mean(values):8.1f}]")
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown CPU"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", help="run in a child process with OPENBLAS_NUM_THREADS")
+    args = parser.parse_args()
+    if args.threads:
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=args.threads)
+        sys.exit(subprocess.call([sys.executable, __file__], env=env))
+    measure()
+
+
+if __name__ == "__main__":
+    main()
