@@ -21,6 +21,13 @@ PIECEWISE = PiecewiseAcceleration(
     accelerations=np.array([[0.4, 0.2, -0.1], [-0.6, 0.3, 0.05], [0.0, 0.0, 0.2]]))
 
 
+def chattering_samples(run) -> int:
+    """Samples where a commanded acceleration kinks by more than 1 m/s^2 (or rad/s^2) from
+    one sample to the next (second difference): a handful where z enters the boundary layer
+    of Eq. (71) or the target's acceleration jumps; nearly every sample when sat is a sign."""
+    return int(np.sum(np.abs(np.diff(run.u_r, 2, axis=0)).max(axis=1) > 1.0))
+
+
 def docking_run(case, trajectory):
     law = TrackingLaw(ROBOT, TrackerSettings(algorithm=2, case=case, delta_i=(20.0,) * 3,
                                              eps_sat=0.02))
@@ -37,6 +44,7 @@ def test_eq66_target_docked_before_1s_and_after(case):
     assert settle < 1.0
     assert error[run.t >= 1.0].max() < TOL
     assert error[0] > 1.0  # it starts far from the target: the test is not vacuous
+    assert chattering_samples(run) < 50  # of 5000: no chattering (ERRATA 14)
 
 
 @pytest.mark.parametrize("case, trajectory, name", [(1, AT_REST, "at rest"),
@@ -48,3 +56,4 @@ def test_other_targets_settle(case, trajectory, name):
     print(f"{name} target, case {case}: settles at {settle:.3f} s, error at 5 s {error[-1]:.2e}")
     assert settle < 2.5  # within t_s of Eq. (68)
     assert error[run.t >= settle].max() < TOL
+    assert chattering_samples(run) < 50
