@@ -55,6 +55,12 @@ def archive_problems(name: str, entries: list[zipfile.ZipInfo], limits: ArchiveL
                 for entry in entries for reason in _entry_problems(entry, limits)]
     if len(entries) > limits.max_entries:
         problems.append(Problem(name, f"{len(entries)} entries, more than {limits.max_entries}"))
+    seen: set[tuple[str, ...]] = set()
+    for entry in entries:
+        key = PurePosixPath(entry.filename).parts
+        if key in seen:
+            problems.append(Problem(f"{name}!{entry.filename}", "entry appears twice"))
+        seen.add(key)
     total = sum(entry.file_size for entry in entries)
     if total > limits.max_total_bytes:
         problems.append(Problem(name, f"unpacks to {total} bytes, more than {limits.max_total_bytes}"))
@@ -81,12 +87,15 @@ def _extract_entry(zipped: zipfile.ZipFile, entry: zipfile.ZipInfo, destination:
                    archive_name: str) -> None:
     """Copy one checked entry, refusing to write more bytes than it declares."""
     target = destination.joinpath(*PurePosixPath(entry.filename).parts)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    location = f"{archive_name}!{entry.filename}"
     written = 0
-    with zipped.open(entry) as source, open(target, "xb") as sink:
-        while chunk := source.read(CHUNK_BYTES):
-            written += len(chunk)
-            if written > entry.file_size:
-                raise SspError([Problem(f"{archive_name}!{entry.filename}",
-                                        "inflates beyond its declared size")])
-            sink.write(chunk)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with zipped.open(entry) as source, open(target, "xb") as sink:
+            while chunk := source.read(CHUNK_BYTES):
+                written += len(chunk)
+                if written > entry.file_size:
+                    raise SspError([Problem(location, "inflates beyond its declared size")])
+                sink.write(chunk)
+    except OSError as error:
+        raise SspError([Problem(location, f"cannot be unpacked ({error.strerror})")]) from error
