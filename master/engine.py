@@ -111,10 +111,13 @@ class Instance:
         self._sources = np.array([slot_of[c.connection.start] for c in inputs], dtype=np.intp)
         self._factors = np.array([c.connection.factor for c in inputs])
         self._offsets = np.array([c.connection.offset for c in inputs])
+        self._transformed = bool(np.any(self._factors != 1.0) or np.any(self._offsets != 0.0))
         recorded = plan.recorded[name]
         self._read_vrs, self._read_values = _arrays([v.value_reference for v in recorded])
         first = slot_of[f"{name}.{recorded[0].name}"] if recorded else 0
         self._slots = slice(first, first + len(recorded))
+        self._input_pointer = _pointer(self._input_values)
+        self._read_pointer = _pointer(self._read_values)
 
     # ------------------------------------------------------------------ life cycle
     def instantiate(self) -> None:
@@ -159,9 +162,12 @@ class Instance:
     # ------------------------------------------------------------------ exchange (Stepper)
     def set_inputs(self, values: np.ndarray) -> None:
         if len(self._sources):
-            self._input_values[:] = values[self._sources] * self._factors + self._offsets
+            np.take(values, self._sources, out=self._input_values)
+            if self._transformed:
+                self._input_values *= self._factors
+                self._input_values += self._offsets
             self._call("fmi2SetReal", self._fmu.fmi2SetReal, self._fmu.component, self._input_vrs,
-                       len(self._sources), self._input_values.ctypes.data_as(ctypes.POINTER(fmi2Real)))
+                       len(self._sources), self._input_pointer)
 
     def do_step(self, time: float, step_size: float) -> None:
         self.time = time
@@ -171,7 +177,7 @@ class Instance:
         count = self._slots.stop - self._slots.start
         if count:
             self._call("fmi2GetReal", self._fmu.fmi2GetReal, self._fmu.component, self._read_vrs,
-                       count, self._read_values.ctypes.data_as(ctypes.POINTER(fmi2Real)))
+                       count, self._read_pointer)
             values[self._slots] = self._read_values
 
     def _call(self, call: str, function: Callable, *arguments) -> None:
@@ -189,6 +195,11 @@ class Instance:
 def _arrays(value_references: Sequence[int]):
     """A ctypes array of the value references and a float64 numpy buffer of the same length."""
     return (fmi2ValueReference * len(value_references))(*value_references), np.zeros(len(value_references))
+
+
+def _pointer(buffer: np.ndarray):
+    """A C pointer to the (fixed) data of a float64 buffer."""
+    return buffer.ctypes.data_as(ctypes.POINTER(fmi2Real))
 
 
 def slots(plan: RunPlan) -> dict[str, int]:
