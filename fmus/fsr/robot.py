@@ -7,24 +7,62 @@ With e(a) = [cos a, sin a] and n(a) = [-sin a, cos a]:
     O1 = R + L0 n0,  arm i point:  P_i(x) = O_i + x e_i + u_i(x) n_i,  u_i = Phi_i^T xi_i,
     O2 = O1 + L1 e1 + u_1(L1) n1,  O3 = O2 + L2 e2 + u_2(L2) n2,  end effector O3 + s e3.
 
-Each joint point has a Jacobian J_Oi (2, 16), V_Oi = J_Oi qd. In the frame (e_i, n_i) of
-arm i let a = e_i^T J_Oi qd, b = n_i^T J_Oi qd. Integrating |dP_i/dt|^2 over the arm gives
+Joint velocities. With the joint columns t_0 = -L0 e0, t_i = L_i n_i - u_i e_i (i = 1, 2),
+u_i = u_i(L_i) and the tip rates ud_i = Phi_i(L_i)^T xi_i',
 
-    2 T_i = m (a^2 + b^2) - 2 a th_i' Phibar^T xi + th_i'^2 (I + xi^T Lam xi)
-            + 2 S b th_i' + 2 b Phibar^T xi' + 2 th_i' Phitilde^T xi' + xi'^T Lam xi',
+    V_O1 = R' + th0' t_0,   V_O(i+1) = V_Oi + th_i' t_i + ud_i n_i.                      (R1)
 
-so M (Eq. 13) is assembled from J_Oi and the modal integrals of `fsr.modal`. The velocity
-term h = C(q, qd) qd of Eq. (19) is the generalised inertia force of the velocity-dependent
-point accelerations, h = sum_bodies int rho J_p^T (dJ_p/dt qd) dD, which equals the
-Christoffel form of M exactly (Lagrange's equations for a continuum of particles).
+Kinetic energy of arm i, with a = e_i . V_Oi, b = n_i . V_Oi and the modal integrals of
+`fsr.modal` (S, I, Phibar, Phitilde, Lam; pb_i = Phibar_i^T xi_i, pbd_i = Phibar_i^T xi_i'):
 
+    2 T_i = m (a^2 + b^2) - 2 a th_i' pb_i + th_i'^2 (I + xi^T Lam xi)
+            + 2 S b th_i' + 2 b pbd_i + 2 th_i' Phitilde^T xi' + xi'^T Lam xi'.           (R2)
+
+Mass matrix, Eq. (13). Let mu_1 = m1 + m2 + m3, mu_2 = m2 + m3, mu_3 = m3 (the mass outboard
+of joint i), the tip vectors Pt_i = mu_(i+1) Phi_i(L_i) + Phibar_i (Eq. A5) and the first
+moments of everything outboard of joint i, in the frame of body i,
+
+    T_0 = mu_1 t_0,  T_i = mu_(i+1) t_i + S_i n_i - pb_i e_i (i = 1, 2),  T_3 = S_3 n_3.  (R3)
+
+Summing (R2) over the bodies with (R1), M = M_0 + M_1(q), where M_0 holds every constant
+entry (m0 + mu_1, I0 + mu_1 L0^2, I_i + mu_(i+1) L_i^2, I3, Lam_i + mu_(i+1) Phi_L Phi_L^T,
+M[th_i, xi_i] = mu_(i+1) L_i Phi_i(L_i) + Phitilde_i) and, for j < i, R = (x0, y0),
+
+    M[R, th_i] = T_i,   M[th_j, th_i] = t_j . T_i,   M[th_i, th_i] += mu_(i+1) u_i^2 + xi_i^T Lam_i xi_i,
+    M[R, xi_i] = n_i Pt_i^T,   M[th_j, xi_i] = (t_j . n_i) Pt_i^T,   M[th_i, xi_j] = (T_i . n_j) Phi_j(L_j)^T,
+    M[xi_1, xi_2] = (n_1 . n_2) Phi_1(L_1) Pt_2^T,   and the mirror images.               (R4)
+
+So M = M_0 + sum_k c_k(q) P_k (R5) with 27 scalar coefficients c_k (planar dot products) and
+constant symmetric patterns P_k, and every entry of M depends on one c_k only: M is one
+(27,) x (27, 256) product, and a batch gives the same bits as one configuration at a time.
+
+Velocity term, Eq. (19): h = sum_bodies int rho J_p^T (dJ_p/dt qd) dD, the generalised
+inertia force of the velocity-dependent point accelerations, which equals the Christoffel
+form of M exactly. The velocity-dependent accelerations of the joints are
+
+    alpha_1 = -L0 th0'^2 n0,  alpha_(i+1) = alpha_i - (L_i th_i' + 2 ud_i) th_i' e_i - u_i th_i'^2 n_i,  (R6)
+
+the resultant inertia forces of the bodies f_i = m_i alpha_i - th_i' (S_i th_i' + 2 pbd_i) e_i
+- th_i'^2 pb_i n_i (i = 1, 2), f_3 = m_3 alpha_3 - S_3 th3'^2 e_3, and F_i = f_i + ... + f_3. Then
+
+    h[R] = F_1,  h[th0] = t_0 . F_1,  h[th3] = S_3 n_3 . alpha_3,
+    h[th_i] = t_i . F_(i+1) + (S_i n_i - pb_i e_i) . alpha_i + 2 th_i' xi_i'^T Lam_i xi_i,
+    h[xi_i] = (n_i . F_(i+1)) Phi_i(L_i) + (n_i . alpha_i) Phibar_i - th_i'^2 Lam_i xi_i,   (R7)
+
+h = g(q, qd) E_h with 20 coefficients g and a constant (20, 16) basis E_h.
+
+The scalar work (cosines, dot products, R3-R7) runs on Python floats, one configuration at a
+time, since numpy's per-call cost exceeds the arithmetic on such small arrays; the modal
+functionals (u_i, pb_i, Lam xi) and the products with the constant patterns are numpy.
 Every function accepts leading batch dimensions (..., 16) and broadcasts q against qd.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 
 from .modal import N_MODES, ArmIntegrals, mode_shapes
 
@@ -34,6 +72,8 @@ N_Q = N_RIGID + N_ELASTIC
 XI1 = slice(6, 6 + N_MODES)
 XI2 = slice(6 + N_MODES, 6 + 2 * N_MODES)
 XI = (XI1, XI2)
+N_MASS_COEFFICIENTS = 27  # the c_k of Eq. (R5)
+_X0, _Y0, _TH = 0, 1, (2, 3, 4, 5)
 
 
 class ModelParameterError(ValueError):
@@ -79,11 +119,6 @@ def _frames(theta: np.ndarray):
     return np.stack([c, s], axis=-1), np.stack([-s, c], axis=-1)
 
 
-def _dot2(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Planar dot product over the last axis (..., 2) -> (...)."""
-    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
-
-
 class Robot:
     """One model of the robot for the plant and the controllers' design models."""
 
@@ -94,10 +129,21 @@ class Robot:
         self.S3 = p.m3 * p.L3 / 2.0
         self.I3 = p.m3 * p.L3 ** 2 / 3.0
         self.I0 = p.I0x + p.I0y
-        self._joint_masses = np.array([p.m1, p.m2, p.m3])
+        a1, a2 = self.arms
+        mu = (p.m1 + p.m2 + p.m3, p.m2 + p.m3, p.m3)  # mass outboard of joints 1, 2, 3
+        self._lengths = (p.L0, p.L1, p.L2)
+        self._body_masses = (p.m1, p.m2, p.m3)
+        self._body_moments = (a1.S, a2.S, self.S3)
+        self._outboard_masses = mu
+        self._outboard_moments = (mu[1] * p.L1 + a1.S, mu[2] * p.L2 + a2.S, self.S3)
+        self._tip_vectors = (mu[1] * a1.Phi_L + a1.Phibar, mu[2] * a2.Phi_L + a2.Phibar)  # Pt_i
         self.K = self._stiffness()
         self.G = self._input_matrix()
         self._M_constant = self._constant_mass()
+        self._mass_patterns = np.array([_mirrored(*entry).ravel() for entry in self._mass_pattern_list()])
+        self._velocity_basis = self._velocity_rows()
+        self._modal_functionals = self._modal_columns(lam=True)
+        self._modal_rate_functionals = self._modal_columns(lam=False)
 
     # ------------------------------------------------------------------ constant matrices
     def _stiffness(self) -> np.ndarray:
@@ -122,18 +168,52 @@ class Robot:
         return G
 
     def _constant_mass(self) -> np.ndarray:
-        """The configuration-independent part of M (16, 16)."""
+        """M_0 of Eq. (R4): the configuration-independent entries of M (16, 16)."""
+        p, mu = self.parameters, self._outboard_masses
         M = np.zeros((N_Q, N_Q))
-        M[0, 0] = M[1, 1] = self.parameters.m0
-        M[2, 2] = self.I0
+        M[_X0, _X0] = M[_Y0, _Y0] = p.m0 + mu[0]
+        M[_TH[0], _TH[0]] = self.I0 + mu[0] * p.L0 ** 2
         for b, (arm, xs) in enumerate(zip(self.arms, XI)):
-            th = 3 + b
-            M[th, th] += arm.I
-            M[xs, xs] += arm.Lam
-            M[th, xs] += arm.Phitilde
-            M[xs, th] += arm.Phitilde
-        M[5, 5] += self.I3
+            th = _TH[b + 1]
+            M[th, th] = arm.I + mu[b + 1] * arm.L ** 2
+            M[xs, xs] = arm.Lam + mu[b + 1] * np.outer(arm.Phi_L, arm.Phi_L)
+            M[th, xs] = M[xs, th] = mu[b + 1] * arm.L * arm.Phi_L + arm.Phitilde
+        M[_TH[3], _TH[3]] = self.I3
         return M
+
+    def _mass_pattern_list(self) -> list:
+        """(rows, columns, value) of the patterns P_k of Eq. (R5), in the order of the
+        coefficients of `_mass_coefficients`."""
+        (PL1, PL2), (Pt1, Pt2) = (arm.Phi_L for arm in self.arms), self._tip_vectors
+        th0, th1, th2, th3 = _TH
+        return [*[(r, th, 1.0) for th in _TH for r in (_X0, _Y0)],                     # T_i
+                (th0, th1, 1.0), (th0, th2, 1.0), (th0, th3, 1.0),                      # t_j . T_i
+                (th1, th2, 1.0), (th1, th3, 1.0), (th2, th3, 1.0),
+                (th1, th1, 1.0), (th2, th2, 1.0),                                       # u, xi terms
+                (_X0, XI1, Pt1), (_Y0, XI1, Pt1), (th0, XI1, Pt1),                     # n_1, t_0 . n_1
+                (_X0, XI2, Pt2), (_Y0, XI2, Pt2), (th0, XI2, Pt2), (th1, XI2, Pt2),    # n_2, t_j . n_2
+                (th2, XI1, PL1), (th3, XI1, PL1), (th3, XI2, PL2),                     # T_i . n_j
+                (XI1, XI2, np.outer(PL1, Pt2))]                                        # n_1 . n_2
+
+    def _velocity_rows(self) -> np.ndarray:
+        """E_h of Eq. (R7): h = g E_h. (20, 16)."""
+        E = np.zeros((N_RIGID + 4 + N_ELASTIC, N_Q))
+        E[:N_RIGID, :N_RIGID] = np.eye(N_RIGID)
+        for b, (arm, xs) in enumerate(zip(self.arms, XI)):
+            E[N_RIGID + 2 * b, xs] = arm.Phi_L
+            E[N_RIGID + 2 * b + 1, xs] = arm.Phibar
+        E[N_RIGID + 4:, N_RIGID:] = np.eye(N_ELASTIC)
+        return E
+
+    def _modal_columns(self, lam: bool) -> np.ndarray:
+        """q @ result = [u_1, pb_1, u_2, pb_2] (and Lam_1 xi_1, Lam_2 xi_2 when lam). (16, 4 | 14)."""
+        A = np.zeros((N_Q, 4 + (N_ELASTIC if lam else 0)))
+        for b, (arm, xs) in enumerate(zip(self.arms, XI)):
+            A[xs, 2 * b] = arm.Phi_L
+            A[xs, 2 * b + 1] = arm.Phibar
+            if lam:
+                A[xs, 4 + N_MODES * b:4 + N_MODES * (b + 1)] = arm.Lam
+        return A
 
     # ------------------------------------------------------------------ kinematics
     def tip_deflections(self, q: np.ndarray) -> np.ndarray:
@@ -155,75 +235,106 @@ class Robot:
             step[..., b + 1, :, xs] = n[..., b + 1, :, None] * arm.Phi_L
         return np.cumsum(step, axis=-3)
 
-    def _body_rows(self, q: np.ndarray):
-        """J_O, e, n and the rows A_b = e_b^T J_Ob, B_b = n_b^T J_Ob of bodies 1..3."""
-        J_O = self.joint_jacobians(q)
-        e, n = _frames(q[..., 2:6])
-        A = np.einsum("...bk,...bki->...bi", e[..., 1:, :], J_O)
-        B = np.einsum("...bk,...bki->...bi", n[..., 1:, :], J_O)
-        return J_O, e, n, A, B
-
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """Mass matrix M(q), Eq. (13). q: (..., 16) -> (..., 16, 16) [kg, kg m, kg m^2]."""
-        return self._mass_matrix(q, self._body_rows(q))
+        """Mass matrix M(q), Eq. (13)/(R4). q: (..., 16) -> (..., 16, 16) [kg, kg m, kg m^2]."""
+        return self._mass_from(_per_configuration(self._mass_coefficients_at, q))
 
     def dynamics(self, q: np.ndarray, qd: np.ndarray):
         """(M(q), h(q, qd)) sharing one evaluation of the kinematics."""
-        rows = self._body_rows(q)
-        return self._mass_matrix(q, rows), self._velocity_term(q, qd, rows)
-
-    def _mass_matrix(self, q, rows):
-        J_O, _, _, A, B = rows
-        M = self._M_constant + np.einsum("b,...bki,...bkj->...ij", self._joint_masses, J_O, J_O)
-        for b, (arm, xs) in enumerate(zip(self.arms, XI)):
-            th = 3 + b
-            xi = q[..., xs]
-            Y = arm.S * B[..., b, :] - (xi @ arm.Phibar)[..., None] * A[..., b, :]
-            M[..., th, :] += Y
-            M[..., :, th] += Y
-            M[..., th, th] += np.einsum("...i,ij,...j->...", xi, arm.Lam, xi)
-            coupling = B[..., b, :, None] * arm.Phibar
-            M[..., :, xs] += coupling
-            M[..., xs, :] += np.swapaxes(coupling, -1, -2)
-        Y3 = self.S3 * B[..., 2, :]
-        M[..., 5, :] += Y3
-        M[..., :, 5] += Y3
-        return M
+        if q.shape != np.broadcast_shapes(q.shape, qd.shape):  # qd adds batch dimensions
+            return self.mass_matrix(q), self.velocity_term(q, qd)
+        coefficients = _per_configuration(self._dynamics_coefficients_at, q, qd)
+        return (self._mass_from(coefficients[..., :N_MASS_COEFFICIENTS]),
+                coefficients[..., N_MASS_COEFFICIENTS:] @ self._velocity_basis)
 
     def velocity_term(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """h(q, qd) = C(q, qd) qd of Eq. (19). (..., 16), (..., 16) -> (..., 16) [N, N m]."""
-        return self._velocity_term(q, qd, self._body_rows(q))
+        """h(q, qd) = C(q, qd) qd of Eq. (19)/(R7). (..., 16), (..., 16) -> (..., 16) [N, N m]."""
+        return _per_configuration(self._velocity_coefficients_at, q, qd) @ self._velocity_basis
 
-    def _velocity_term(self, q, qd, rows):
-        J_O, e, n, A, B = rows
-        shape = np.broadcast_shapes(q.shape, qd.shape)
-        h = np.zeros(shape)
-        thd = qd[..., 2:6]
-        # velocity-dependent acceleration of O1 (the base turning), then along the chain
-        joint_acc = -self.parameters.L0 * (thd[..., 0] ** 2)[..., None] * n[..., 0, :]
-        for b, (arm, xs) in enumerate(zip(self.arms, XI)):
-            w = thd[..., b + 1]
-            xi, xid = q[..., xs], qd[..., xs]
-            e_b, n_b = e[..., b + 1, :], n[..., b + 1, :]
-            alpha0, beta0 = _dot2(e_b, joint_acc), _dot2(n_b, joint_acc)
-            pb, pbd, pt = xi @ arm.Phibar, xid @ arm.Phibar, xi @ arm.Phitilde
-            lam_xi = xi @ arm.Lam
-            int_alpha = arm.m * alpha0 - w * (arm.S * w + 2.0 * pbd)
-            int_alpha_u = alpha0 * pb - w * (w * pt + 2.0 * np.sum(xid * lam_xi, axis=-1))
-            int_beta = arm.m * beta0 - w * w * pb
-            int_beta_x = arm.S * beta0 - w * w * pt
-            h += A[..., b, :] * int_alpha[..., None] + B[..., b, :] * int_beta[..., None]
-            h[..., 3 + b] += int_beta_x - int_alpha_u
-            h[..., xs] += arm.Phibar * beta0[..., None] - (w * w)[..., None] * lam_xi
-            u_tip, u_tip_d = xi @ arm.Phi_L, xid @ arm.Phi_L
-            joint_acc = (joint_acc - ((arm.L * w + 2.0 * u_tip_d) * w)[..., None] * e_b
-                         - (u_tip * w * w)[..., None] * n_b)
-        w3 = thd[..., 3]
-        force = self.parameters.m3 * joint_acc - (self.S3 * w3 * w3)[..., None] * e[..., 3, :]
-        h += np.einsum("...k,...ki->...i", force, J_O[..., 2, :, :])
-        h[..., 5] += self.S3 * _dot2(n[..., 3, :], joint_acc)
-        return h
+    def _mass_from(self, coefficients: np.ndarray) -> np.ndarray:
+        """M = M_0 + sum_k c_k P_k, Eq. (R5). (..., 27) -> (..., 16, 16)."""
+        flat = coefficients @ self._mass_patterns
+        return self._M_constant + flat.reshape(coefficients.shape[:-1] + (N_Q, N_Q))
+
+    def _mass_coefficients_at(self, q):
+        return self._mass_coefficients(self._pose(q))
+
+    def _velocity_coefficients_at(self, q, qd):
+        return self._velocity_coefficients(self._pose(q), qd)
+
+    def _dynamics_coefficients_at(self, q, qd):
+        pose = self._pose(q)
+        return self._mass_coefficients(pose) + self._velocity_coefficients(pose, qd)
+
+    def _pose(self, q: np.ndarray) -> tuple:
+        """One configuration q (16,) as Python floats: cosines and sines of th0..th3, the tip
+        deflections u_i [m], pb_i = Phibar_i^T xi_i [kg], the joint columns t_0, t_1, t_2 of
+        (R1) [m], xi (10) and Lam xi (10) [kg]."""
+        L0, L1, L2 = self._lengths
+        x = q.tolist()
+        u1, pb1, u2, pb2, *lam_xi = (q @ self._modal_functionals).tolist()
+        c0, c1, c2, c3 = map(math.cos, x[2:6])
+        s0, s1, s2, s3 = map(math.sin, x[2:6])
+        return (c0, s0, c1, s1, c2, s2, c3, s3, u1, pb1, u2, pb2,
+                -L0 * c0, -L0 * s0, -L1 * s1 - u1 * c1, L1 * c1 - u1 * s1,
+                -L2 * s2 - u2 * c2, L2 * c2 - u2 * s2, x[6:], lam_xi)
+
+    def _mass_coefficients(self, pose) -> list:
+        """The 27 coefficients c_k of Eq. (R5), in the order of `_mass_pattern_list`."""
+        (c0, s0, c1, s1, c2, s2, c3, s3, u1, pb1, u2, pb2,
+         t0x, t0y, t1x, t1y, t2x, t2y, xi, lam_xi) = pose
+        mu1, mu2, mu3 = self._outboard_masses
+        a1, a2, S3 = self._outboard_moments
+        b1, b2 = mu2 * u1 + pb1, mu3 * u2 + pb2
+        T1x, T1y = -a1 * s1 - b1 * c1, a1 * c1 - b1 * s1
+        T2x, T2y = -a2 * s2 - b2 * c2, a2 * c2 - b2 * s2
+        T3x, T3y = -S3 * s3, S3 * c3
+        xLx1, xLx2 = _arm_dots(xi, lam_xi)
+        return [mu1 * t0x, mu1 * t0y, T1x, T1y, T2x, T2y, T3x, T3y,
+                t0x * T1x + t0y * T1y, t0x * T2x + t0y * T2y, t0x * T3x + t0y * T3y,
+                t1x * T2x + t1y * T2y, t1x * T3x + t1y * T3y, t2x * T3x + t2y * T3y,
+                mu2 * u1 * u1 + xLx1, mu3 * u2 * u2 + xLx2,
+                -s1, c1, c1 * t0y - s1 * t0x,
+                -s2, c2, c2 * t0y - s2 * t0x, c2 * t1y - s2 * t1x,
+                c1 * T2y - s1 * T2x, c1 * T3y - s1 * T3x, c2 * T3y - s2 * T3x,
+                c1 * c2 + s1 * s2]
+
+    def _velocity_coefficients(self, pose, qd: np.ndarray) -> list:
+        """The 20 coefficients g of h = g E_h, Eqs. (R6)-(R7), in the rows of `_velocity_basis`."""
+        (c0, s0, c1, s1, c2, s2, c3, s3, u1, pb1, u2, pb2,
+         t0x, t0y, t1x, t1y, t2x, t2y, xi, lam_xi) = pose
+        L0, L1, L2 = self._lengths
+        m1, m2, m3 = self._body_masses
+        S1, S2, S3 = self._body_moments
+        v = qd.tolist()
+        w0, w1, w2, w3 = v[2:6]
+        ud1, pbd1, ud2, pbd2 = (qd @ self._modal_rate_functionals).tolist()
+        xdLx1, xdLx2 = _arm_dots(v[6:], lam_xi)
+        k = L0 * w0 * w0                                      # alpha_1 = -L0 th0'^2 n0
+        ax, ay = k * s0, -k * c0
+        ea1, na1 = c1 * ax + s1 * ay, c1 * ay - s1 * ax        # e1 . alpha_1, n1 . alpha_1
+        g, r = w1 * (S1 * w1 + 2.0 * pbd1), w1 * w1 * pb1
+        f1x, f1y = m1 * ax - g * c1 + r * s1, m1 * ay - g * s1 - r * c1
+        g, r = (L1 * w1 + 2.0 * ud1) * w1, u1 * w1 * w1        # alpha_2
+        ax, ay = ax - g * c1 + r * s1, ay - g * s1 - r * c1
+        ea2, na2 = c2 * ax + s2 * ay, c2 * ay - s2 * ax
+        g, r = w2 * (S2 * w2 + 2.0 * pbd2), w2 * w2 * pb2
+        f2x, f2y = m2 * ax - g * c2 + r * s2, m2 * ay - g * s2 - r * c2
+        g, r = (L2 * w2 + 2.0 * ud2) * w2, u2 * w2 * w2        # alpha_3
+        ax, ay = ax - g * c2 + r * s2, ay - g * s2 - r * c2
+        g = S3 * w3 * w3
+        F3x, F3y = m3 * ax - g * c3, m3 * ay - g * s3
+        F2x, F2y = f2x + F3x, f2y + F3y
+        F1x, F1y = f1x + F2x, f1y + F2y
+        q1, q2 = -w1 * w1, -w2 * w2
+        return [F1x, F1y, t0x * F1x + t0y * F1y,
+                t1x * F2x + t1y * F2y + S1 * na1 - pb1 * ea1 + 2.0 * w1 * xdLx1,
+                t2x * F3x + t2y * F3y + S2 * na2 - pb2 * ea2 + 2.0 * w2 * xdLx2,
+                S3 * (c3 * ay - s3 * ax),
+                c1 * F2y - s1 * F2x, na1, c2 * F3y - s2 * F3x, na2,
+                *[q1 * value for value in lam_xi[:N_MODES]],
+                *[q2 * value for value in lam_xi[N_MODES:]]]
 
     def generalized_force(self, F: np.ndarray) -> np.ndarray:
         """Q = G F, Eq. (17). F: (..., 16) [N, N m] -> (..., 16)."""
@@ -234,7 +345,7 @@ class Robot:
         structural damping, coefficient [s], default none). (..., 16) x3 -> (..., 16)."""
         M, h = self.dynamics(q, qd)
         rhs = self.generalized_force(F) - h - (q + damping * qd) @ self.K
-        return np.linalg.solve(M, rhs[..., None])[..., 0]
+        return _solve_spd(M, rhs)
 
     # ------------------------------------------------------------------ energy, momenta
     def kinetic_energy(self, q, qd) -> np.ndarray:
@@ -359,3 +470,39 @@ class BodyPoints:
 def _cross2(r: np.ndarray, v: np.ndarray) -> np.ndarray:
     """z-component of r x v for planar vectors (..., 2) -> (...)."""
     return r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]
+
+
+def _mirrored(rows, columns, value) -> np.ndarray:
+    """A symmetric (16, 16) pattern holding value at [rows, columns] and its transpose."""
+    P = np.zeros((N_Q, N_Q))
+    P[rows, columns] = value
+    P[columns, rows] = np.transpose(value)
+    return P
+
+
+def _per_configuration(function, *arrays) -> np.ndarray:
+    """function(q (16,), ...) -> list of k floats at every configuration of the arrays
+    (..., 16) broadcast together -> (..., k)."""
+    if all(a.ndim == 1 for a in arrays):
+        return np.array(function(*arrays))
+    rows = np.broadcast_arrays(*arrays)
+    values = np.array([function(*configuration)
+                       for configuration in zip(*(r.reshape(-1, N_Q) for r in rows))])
+    return values.reshape(rows[0].shape[:-1] + values.shape[-1:])
+
+
+def _arm_dots(a: list, b: list) -> tuple:
+    """(a_1 . b_1, a_2 . b_2) of two lists of 10 floats split into arm 1 and arm 2 (5 each)."""
+    return (a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4],
+            a[5] * b[5] + a[6] * b[6] + a[7] * b[7] + a[8] * b[8] + a[9] * b[9])
+
+
+def _solve_spd(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """x with M x = rhs, M symmetric positive definite (..., 16, 16): LAPACK dposv for one
+    system (its Cholesky solve costs a fifth of np.linalg.solve's call), else np.linalg.solve."""
+    if M.ndim == 2 and rhs.ndim == 1:
+        _, x, info = dposv(M, rhs)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"the mass matrix is not positive definite (dposv info {info})")
+        return x
+    return np.linalg.solve(M, rhs[..., None])[..., 0]
