@@ -2,10 +2,16 @@
 from pathlib import Path
 
 import pytest
+from threadpoolctl import threadpool_limits
 
 from master.build import build_fmus, fmu_sources, repository_root
 
 REPO = repository_root()
+
+# The controllers work on 10x10..30x30 matrices, where multi-threaded OpenBLAS is 25x slower
+# than one thread on this 2-core machine (LQR sample: 8 ms against 0.35 ms). `master run`
+# limits BLAS the same way.
+threadpool_limits(limits=1, user_api="blas")
 
 
 @pytest.fixture(scope="session")

@@ -55,7 +55,7 @@ _GROUPS = (
 _GROUP_MONOMIALS = (1, 4, 10, N_RIGID)
 
 
-class DesignModelFitError(RuntimeError):
+class DesignModelFitError(ArithmeticError):
     """The blocks of the model are not the trigonometric polynomials this module assumes."""
 
 

@@ -12,10 +12,8 @@ import numpy as np
 from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
-from fsr.robot import ModelParameterError, Robot, RobotParameters
-from fsr.vibration import (COMPENSATIONS, DESIGN_MODELS, STATE_SOURCES, LqrNumericalError,
-                           LqrParameterError, LqrSettings, VibrationController)
-from fsr.vibration_model import DesignModelFitError
+from fsr.robot import Robot, RobotParameters
+from fsr.vibration import COMPENSATIONS, DESIGN_MODELS, STATE_SOURCES, LqrSettings, VibrationController
 
 _IN, _OUT, _PAR = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
 _UNITS = {"m": "kg", "L": "m", "I": "kg m^2", "E": "N m^2"}
@@ -83,29 +81,15 @@ class Lqr(ArraySlave):
             design_model=self.design_model, state_source=self.state_source,
             **{name: float(view[0]) for name, view in self.weights.items()})
 
-    def exit_initialization_mode(self):
-        try:
-            robot = Robot(RobotParameters(
-                **{name: float(view[0]) for name, view in self.robot_parameters.items()}))
-            self.controller = VibrationController(robot, self.settings())
-        except (LqrParameterError, ModelParameterError, DesignModelFitError) as error:
-            self.controller = None
-            self.fail(f"bad parameter: {error}")
-            raise
-        return True
+    def initialise(self):
+        robot = Robot(RobotParameters(
+            **{name: float(view[0]) for name, view in self.robot_parameters.items()}))
+        self.controller = VibrationController(robot, self.settings())
 
-    def do_step(self, current_time, step_size):
-        if self.controller is None:
-            return self.fail(f"t = {current_time!r} s: not initialised (bad parameters)")
-        if not step_size > 0:
-            return self.fail(f"t = {current_time!r} s: step size {step_size!r} must be > 0")
-        try:
-            out = self.controller.step(
-                current_time, step_size, self.q, self.qd, self.qdd, self.u_r,
-                np.array([self.M2[0], self.M3[0]]), self.w1, self.w2, self.w1d, self.w2d)
-        except LqrNumericalError as error:
-            return self.fail(f"t = {current_time!r} s: {error}")
+    def step(self, current_time, step_size):
+        out = self.controller.step(
+            current_time, step_size, self.q, self.qd, self.qdd, self.u_r,
+            np.array([self.M2[0], self.M3[0]]), self.w1, self.w2, self.w1d, self.w2d)
         self.tau[:], self.Q_er[:], self.Q_ee[:] = out.tau, out.Q_er, out.Q_ee
         self.rho[0] = out.rho
         self.riccati_residual[0] = out.residual
-        return True

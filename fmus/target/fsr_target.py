@@ -57,12 +57,9 @@ class Target(ArraySlave):
     def setup_experiment(self, start_time, stop_time, tolerance):
         self.start_time = float(start_time)
 
-    def exit_initialization_mode(self):
-        try:
-            self.trajectory = self._trajectory()
-            check_noise(float(self.noise_std[0]), self.seed)
-        except TargetParameterError as error:
-            raise TargetParameterError(f"{self.instance_name}: {error}") from error
+    def initialise(self):
+        self.trajectory = self._trajectory()
+        check_noise(float(self.noise_std[0]), self.seed)
         self._publish(self.start_time)
 
     def _trajectory(self):
@@ -84,6 +81,5 @@ class Target(ArraySlave):
         self.yt[:], self.ytd[:], self.ytdd[:] = measure(self.trajectory, t, float(self.noise_std[0]),
                                                         self.seed)
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         self._publish(current_time)
-        return True

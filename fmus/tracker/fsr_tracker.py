@@ -10,8 +10,8 @@ import numpy as np
 from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
-from fsr.robot import N_RIGID, ModelParameterError, Robot, RobotParameters
-from fsr.tracking import PAPER_DTHETA, TrackerParameterError, TrackerSettings, TrackingLaw, Measurement
+from fsr.robot import N_RIGID, Robot, RobotParameters
+from fsr.tracking import PAPER_DTHETA, TrackerSettings, TrackingLaw, Measurement
 
 PARAMETER = Fmi2Causality.parameter
 INPUT = Fmi2Causality.input
@@ -74,26 +74,22 @@ class Tracker(ArraySlave):
         self.V_i = self.real_vector("V_i", 3, OUTPUT, "decoupled Lyapunov functions z_i^2 / 2, Eq. (36a)")
         self.law = None
 
-    def exit_initialization_mode(self):
-        try:
-            robot = Robot(RobotParameters(**{k: float(v[0]) for k, v in self.robot_parameters.items()}))
-            settings = TrackerSettings(
-                algorithm=self.algorithm, case=self.case,
-                delta_i=tuple(self.delta_i), dtheta=tuple(float(d[0]) for d in self.dtheta),
-                flexible_kinematics=self.flexible_kinematics, tip_acceleration=self.tip_acceleration,
-                **{name: float(view[0]) for name, view in self.scalars.items()})
-        except (ModelParameterError, TrackerParameterError) as error:
-            raise TrackerParameterError(f"{self.instance_name}: {error}") from error
+    def initialise(self):
+        robot = Robot(RobotParameters(**{k: float(v[0]) for k, v in self.robot_parameters.items()}))
+        settings = TrackerSettings(
+            algorithm=self.algorithm, case=self.case,
+            delta_i=tuple(self.delta_i), dtheta=tuple(float(d[0]) for d in self.dtheta),
+            flexible_kinematics=self.flexible_kinematics, tip_acceleration=self.tip_acceleration,
+            **{name: float(view[0]) for name, view in self.scalars.items()})
         self.law = TrackingLaw(robot, settings)
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         m = Measurement(*(v.copy() for v in (self.yt, self.ytd, self.ytdd, self.q, self.qd,
                                               self.u_tip, self.u_tip_d, self.u_tip_dd)))
         command = self.law.step(current_time, m)
         values = (command.F, command.u_r, command.e, command.ed, [command.V], command.V_i)
         if not all(np.all(np.isfinite(v)) for v in values):
-            return self.fail(f"non-finite command at t = {current_time:.9g} s "
-                             f"(F = {command.F.tolist()}, inputs finite: "
-                             f"{all(np.all(np.isfinite(x)) for x in vars(m).values())})")
+            raise ArithmeticError(f"non-finite command at t = {current_time:.9g} s "
+                                  f"(F = {command.F.tolist()}, inputs finite: "
+                                  f"{all(np.all(np.isfinite(x)) for x in vars(m).values())})")
         self.F[:], self.u_r[:], self.e[:], self.ed[:], self.V[:], self.V_i[:] = values
-        return True

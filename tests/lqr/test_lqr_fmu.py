@@ -1,5 +1,5 @@
 """Issue 4 through FMPy: the FMU gives the numpy controller's moments for the same inputs,
-samples and holds, and rejects bad parameters at exitInitializationMode."""
+samples and holds, and reports bad parameters at exitInitializationMode and refuses every step."""
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
@@ -92,7 +92,9 @@ def test_fmu_equals_numpy(fmu, parameters):
                                          ("EI1", 0.0)])
 def test_bad_parameter_rejected(fmu, capfd, name, value):
     slave, _ = instantiate(fmu, {name: value})
-    with pytest.raises(FMICallException):
-        slave.exitInitializationMode()
+    slave.exitInitializationMode()  # logs the problem as an error
+    with pytest.raises(FMICallException) as raised:
+        slave.doStep(0.0, T)
+    assert raised.value.status == 2  # fmi2Discard, see fsr.fmi_support
     log = capfd.readouterr().out
-    assert "lqr: bad parameter:" in log and f"{name} = " in log and "Traceback" not in log
+    assert f"{name} = " in log and "not initialised at t = 0 s" in log and "Traceback" not in log

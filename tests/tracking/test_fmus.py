@@ -161,13 +161,16 @@ def test_tracker_matches_numpy_and_holds(built_fmus, settings):
     ("target", dict(noise_std=-1.0), "noise_std"),
 ])
 def test_bad_parameter_is_an_error_with_a_message(built_fmus, capfd, fmu, parameters, message):
+    """The problem is logged as an error at exitInitializationMode; every doStep then
+    returns fmi2Discard (pythonfmu has no fmi2Error for a Python FMU, see fsr.fmi_support)."""
     loaded = Loaded(built_fmus[fmu], parameters)
+    loaded.fmu.exitInitializationMode()
     with pytest.raises(FMICallException) as raised:
-        loaded.fmu.exitInitializationMode()
-    assert raised.value.status >= 3  # fmi2Error or fmi2Fatal
+        loaded.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=T)
+    assert raised.value.status == 2
     out = capfd.readouterr()
     log = out.out + out.err
-    assert message in log and "Traceback" not in log
+    assert message in log and "not initialised at t = 0 s" in log and "Traceback" not in log
 
 
 def test_non_finite_command_is_an_error_naming_the_time(built_fmus, capfd):
