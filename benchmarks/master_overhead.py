@@ -1,7 +1,9 @@
-"""The master's own overhead per step: wall time of a run minus the time spent inside the
-FMUs' FMI calls, divided by the number of steps.
+"""The master's own overhead per step: wall time of the stepping loop minus the time spent
+inside the FMUs' FMI calls, divided by the number of steps (the whole run's wall time, with
+instantiation and initialization, is printed too).
 
 usage: python benchmarks/master_overhead.py [SCENARIO] [--steps N] [--step T] [--algorithm A]
+                                           [--set INSTANCE.PARAM=VALUE]...
 
 Without SCENARIO it builds the master's test FMUs (tests/master/fmus) and runs a chain of
 four of them: clock -> gain -> integrator -> faulty (never failing). With SCENARIO (an .ssp
@@ -14,6 +16,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from master.cli import parse_override
 from master.engine import run
 from master.observers import CsvWriter
 from master.plan import RunOptions, prepare
@@ -57,16 +60,18 @@ def build_chain(folder: Path) -> Path:
 
 
 def measure(scenario: Path, workdir: Path, options: RunOptions, with_csv: bool) -> dict[str, float]:
-    """One run; wall, FMU and master time per step (µs)."""
+    """One run; wall, in-FMU and master time per step (µs) of the stepping loop, and the
+    wall time of the whole run (s, with instantiation and initialization)."""
     plan = prepare(scenario, workdir / "work", options)
     observers = [CsvWriter(workdir / "results.csv")] if with_csv else []
     outcome = run(plan, observers)
     if outcome.status != "completed":
         raise SystemExit(f"the run did not complete: {outcome.message}")
     per_step = 1e6 / outcome.steps
-    return {"wall": outcome.wall_time_s * per_step, "fmus": sum(outcome.fmu_time_s.values()) * per_step,
-            "master": outcome.master_time_s * per_step, "steps": outcome.steps,
-            "instances": len(outcome.fmu_time_s), "columns": len(plan.variables)}
+    return {"wall": outcome.stepping_wall_time_s * per_step, "fmus": outcome.stepping_fmu_time_s * per_step,
+            "master": outcome.overhead_per_step_s * 1e6, "steps": outcome.steps,
+            "instances": len(outcome.fmu_time_s), "columns": len(plan.variables),
+            "run": outcome.wall_time_s}
 
 
 def main() -> None:
@@ -75,17 +80,21 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000, help="steps to run (default 20000)")
     parser.add_argument("--step", type=float, default=1e-3, help="communication step (s)")
     parser.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
+    parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="I.P=V",
+                        help="set a parameter, as for master run")
     arguments = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="master-bench-") as temporary:
         workdir = Path(temporary)
         scenario = arguments.scenario or build_chain(workdir / "chain")
         options = RunOptions(step_size=arguments.step, algorithm=arguments.algorithm,
-                             stop_time=arguments.steps * arguments.step)
+                             stop_time=arguments.steps * arguments.step,
+                             overrides=tuple(map(parse_override, arguments.overrides)))
         for with_csv in (False, True):
             result = measure(scenario, workdir / ("csv" if with_csv else "bare"), options, with_csv)
             print(f"{'CSV of every row' if with_csv else 'no observer':16s}: {result['instances']} FMUs, "
                   f"{result['columns']} columns, {result['steps']} steps: wall {result['wall']:.1f} µs/step, "
-                  f"inside FMUs {result['fmus']:.1f} µs/step, master overhead {result['master']:.1f} µs/step")
+                  f"inside FMUs {result['fmus']:.1f} µs/step, master overhead {result['master']:.1f} µs/step; "
+                  f"whole run {result['run']:.2f} s")
 
 
 if __name__ == "__main__":

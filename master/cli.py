@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import tempfile
 import traceback
@@ -29,7 +30,23 @@ RESULTS_FILE, SUMMARY_FILE, FMU_LOG_FILE = "results.csv", "summary.json", "fmu.l
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse `argv` (default sys.argv[1:]), run the subcommand, return the exit code."""
+    """Parse `argv` (default sys.argv[1:]), run the subcommand, return the exit code.
+
+    Called as the program (argv None: the console script, ``python -m master``), it ends the
+    process itself once every output is closed and flushed, skipping the interpreter's
+    teardown: the Python FMUs' libraries stay loaded (see engine.Instance.free) and tearing
+    the interpreter down under them occasionally aborts the process (observed about once in
+    40 runs with --plot), which would turn a finished run's exit code into 134."""
+    code = _command(argv)
+    if argv is None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        logging.shutdown()
+        os._exit(code)
+    return code
+
+
+def _command(argv: list[str] | None) -> int:
     arguments = _parser().parse_args(argv)
     try:
         return arguments.handler(arguments)

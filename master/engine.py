@@ -30,6 +30,7 @@ from .plan import Coupling, RunPlan
 
 STATUS_LABELS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 FMU_LOGGER = logging.getLogger("master.fmu")
+FMU_LOGGER.addHandler(logging.NullHandler())  # the CLI adds <out>/fmu.log
 
 COMPLETED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, INTERRUPTED = (
     "completed", "stopped by FMU", "stopped by observer", "interrupted")
@@ -46,14 +47,23 @@ class Outcome:
     steps: int
     wall_time_s: float
     fmu_time_s: dict[str, float] = field(default_factory=dict)
+    stepping_wall_time_s: float = 0.0
+    stepping_fmu_time_s: float = 0.0
 
     @property
     def master_time_s(self) -> float:
         """Wall time not spent inside FMI calls (s): the master's own overhead."""
         return self.wall_time_s - sum(self.fmu_time_s.values())
 
+    @property
+    def overhead_per_step_s(self) -> float:
+        """Wall time per step (s) of the stepping loop not spent inside FMI calls (observers
+        included): the master's own cost of a step, without the one-off start and end."""
+        return (self.stepping_wall_time_s - self.stepping_fmu_time_s) / max(self.steps, 1)
+
     def as_dict(self) -> dict:
-        return asdict(self) | {"master_time_s": self.master_time_s}
+        return asdict(self) | {"master_time_s": self.master_time_s,
+                               "overhead_per_step_s": self.overhead_per_step_s}
 
 
 class FmuLog:
@@ -234,7 +244,9 @@ def run(plan: RunPlan, observers: Sequence[Observer] = ()) -> Outcome:
         status, message = STOPPED_BY_FMU, cleanup_problem
     outcome = Outcome(status=status, time=progress.time, message=message, steps=progress.steps,
                       wall_time_s=clock.perf_counter() - started,
-                      fmu_time_s={i.name: i.fmu_ns * 1e-9 for i in instances})
+                      fmu_time_s={i.name: i.fmu_ns * 1e-9 for i in instances},
+                      stepping_wall_time_s=progress.stepping_wall_s,
+                      stepping_fmu_time_s=progress.stepping_fmu_ns * 1e-9)
     for observer in observers:
         observer.on_end(outcome)
     return outcome
@@ -242,10 +254,13 @@ def run(plan: RunPlan, observers: Sequence[Observer] = ()) -> Outcome:
 
 @dataclass
 class _Progress:
-    """The last time (s) with a complete row, and the number of steps taken."""
+    """The last time (s) with a complete row, the number of steps taken, and the wall and
+    in-FMU time of the stepping loop so far."""
 
     time: float
     steps: int = 0
+    stepping_wall_s: float = 0.0
+    stepping_fmu_ns: int = 0
 
 
 def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], values: np.ndarray,
@@ -253,12 +268,17 @@ def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], va
     experiment = plan.experiment
     _initialize(plan, algorithm, instances, values, experiment.time(experiment.steps))
     reason = _notify(observers, experiment.start_time, values)
-    for k in range(experiment.steps):
-        if reason:
-            return STOPPED_BY_OBSERVER, reason
-        algorithm.step(instances, experiment.time(k), experiment.step_size, values)
-        progress.time, progress.steps = experiment.time(k + 1), k + 1
-        reason = _notify(observers, progress.time, values)
+    loop_started, fmu_ns_before = clock.perf_counter(), sum(i.fmu_ns for i in instances)
+    try:
+        for k in range(experiment.steps):
+            if reason:
+                return STOPPED_BY_OBSERVER, reason
+            algorithm.step(instances, experiment.time(k), experiment.step_size, values)
+            progress.time, progress.steps = experiment.time(k + 1), k + 1
+            reason = _notify(observers, progress.time, values)
+    finally:
+        progress.stepping_wall_s = clock.perf_counter() - loop_started
+        progress.stepping_fmu_ns = sum(i.fmu_ns for i in instances) - fmu_ns_before
     if reason:
         return STOPPED_BY_OBSERVER, reason
     return COMPLETED, f"reached t={progress.time!r} s after {progress.steps} steps"

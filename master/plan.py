@@ -219,7 +219,7 @@ def _parameters(description: SystemDescription, fmus: dict[str, FmuInterface],
 
 
 def _is_settable_parameter(description, fmus, component: str, name: str, location: str,
-                       problems: list[Problem]) -> bool:
+                           problems: list[Problem]) -> bool:
     """True when component.name is an FMU parameter that can be set; else records why not."""
     if description.component(component) is None:
         problems.append(Problem(location, f"{component!r}: unknown component"))

@@ -65,7 +65,7 @@ def test_arbitrary_archives(entries):
         for name, content in entries:
             try:
                 zipped.writestr(name, content)
-            except (ValueError, UnicodeEncodeError):
+            except (ValueError, UnicodeEncodeError, IndexError):  # names zipfile cannot write
                 pass
     with tempfile.TemporaryDirectory() as folder:
         archive = Path(folder, "fuzz.ssp")
