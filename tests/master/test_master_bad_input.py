@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import os
 import re
+import tempfile
 import zipfile
+from pathlib import Path
 
 import pytest
 
@@ -159,6 +161,7 @@ def test_bad_input_is_refused_with_its_message_and_exit_code_2(case, kit, fmu_di
     assert error.startswith("master: ") and error.count("\n") == 1
     assert re.search(message, error), error
     assert set(os.listdir(tmp_path)) == before  # nothing written, not even the output folder
+    assert not (Path(tempfile.gettempdir()) / "escaped.txt").exists()
 
 
 def test_every_problem_is_reported_at_once(kit, fmu_dir, tmp_path, capsys):

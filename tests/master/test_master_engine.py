@@ -196,3 +196,6 @@ def test_outcome_accounts_for_time_inside_fmus(kit, chain, fmu_dir, tmp_path):
     assert set(outcome.fmu_time_s) == {"clock", "gain", "integrator"}
     assert 0 < sum(outcome.fmu_time_s.values()) < outcome.wall_time_s
     assert outcome.master_time_s > 0
+    assert 0 < outcome.stepping_fmu_time_s < outcome.stepping_wall_time_s < outcome.wall_time_s
+    assert outcome.overhead_per_step_s == pytest.approx(
+        (outcome.stepping_wall_time_s - outcome.stepping_fmu_time_s) / 10)
