@@ -15,6 +15,8 @@ import tempfile
 import traceback
 from pathlib import Path
 
+from threadpoolctl import threadpool_limits
+
 from . import __version__
 from .algorithms import ALGORITHMS
 from .engine import COMPLETED, FMU_LOGGER, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, Outcome, run
@@ -49,7 +51,10 @@ def main(argv: list[str] | None = None) -> int:
 def _command(argv: list[str] | None) -> int:
     arguments = _parser().parse_args(argv)
     try:
-        return arguments.handler(arguments)
+        # the controllers' matrices are 10x10..30x30: multi-threaded OpenBLAS makes them
+        # 25x slower on a 2-core machine (an LQR sample: 8 ms against 0.35 ms)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return arguments.handler(arguments)
     except MasterError as error:
         return _fail(arguments, error, EXIT_BAD_INPUT)
     except KeyboardInterrupt as error:

@@ -1,4 +1,5 @@
-"""Shared fixtures: the project's FMUs built once per test session."""
+"""Shared fixtures: the project's FMUs built once per test session, and what FMUs log."""
+import logging
 from pathlib import Path
 
 import pytest
@@ -21,3 +22,16 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
     names = list(fmu_sources(REPO / "fmus"))
     paths = build_fmus(REPO, out, names)
     return dict(zip(names, paths))
+
+
+@pytest.fixture
+def fmu_messages(capfd, caplog):
+    """A function returning what the FMUs have logged during the test. pythonfmu keeps the
+    logger callback of the first instance of the process: FMPy's default prints to stdout,
+    the master's forwards to the 'master.fmu' Python logger; read both."""
+    caplog.set_level(logging.INFO, logger="master.fmu")
+
+    def read() -> str:
+        captured = capfd.readouterr()
+        return "\n".join([captured.out, captured.err, *(r.getMessage() for r in caplog.records)])
+    return read

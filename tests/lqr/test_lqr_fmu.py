@@ -90,11 +90,11 @@ def test_fmu_equals_numpy(fmu, parameters):
 
 @pytest.mark.parametrize("name, value", [("r_weight", -1.0), ("design_model", 3),
                                          ("EI1", 0.0)])
-def test_bad_parameter_rejected(fmu, capfd, name, value):
+def test_bad_parameter_rejected(fmu, fmu_messages, name, value):
     slave, _ = instantiate(fmu, {name: value})
     slave.exitInitializationMode()  # logs the problem as an error
     with pytest.raises(FMICallException) as raised:
         slave.doStep(0.0, T)
     assert raised.value.status == 2  # fmi2Discard, see fsr.fmi_support
-    log = capfd.readouterr().out
+    log = fmu_messages()
     assert f"{name} = " in log and "not initialised at t = 0 s" in log and "Traceback" not in log

@@ -55,7 +55,7 @@ def test_rigid_mode_keeps_every_elastic_output_at_zero(built_fmus, tmp_path):
         assert np.abs(plant.vector("q", 2)[0]) > 0
 
 
-def test_a_blow_up_is_an_error_naming_the_time_and_never_nan(built_fmus, tmp_path, capfd):
+def test_a_blow_up_is_an_error_naming_the_time_and_never_nan(built_fmus, tmp_path, fmu_messages):
     with initialised(built_fmus["plant"], tmp_path) as plant:
         plant.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=T)
         before = np.array(plant.vector("q", 16))
@@ -65,13 +65,13 @@ def test_a_blow_up_is_an_error_naming_the_time_and_never_nan(built_fmus, tmp_pat
         assert failure.value.status >= 2  # discard or worse
         after = np.array(plant.vector("q", 16) + plant.vector("qdd", 16) + plant.get("energy"))
         assert np.all(np.isfinite(after)) and np.array_equal(after[:16], before)
-    assert "t = 0.001 s" in capfd.readouterr().out
+    assert "t = 0.001 s" in fmu_messages()
 
 
-def test_a_bad_parameter_is_reported_at_initialisation_and_refuses_every_step(built_fmus, tmp_path, capfd):
+def test_a_bad_parameter_is_reported_at_initialisation_and_refuses_every_step(built_fmus, tmp_path, fmu_messages):
     with initialised(built_fmus["plant"], tmp_path, start_values={"EI1": -1.0}) as plant:
-        assert "EI1" in capfd.readouterr().out
+        assert "EI1" in fmu_messages()
         with pytest.raises(FMICallException) as failure:
             plant.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=T)
         assert failure.value.status == 2
-    assert "not initialised at t = 0 s" in capfd.readouterr().out
+    assert "not initialised at t = 0 s" in fmu_messages()

@@ -160,7 +160,7 @@ def test_tracker_matches_numpy_and_holds(built_fmus, settings):
     ("target", dict(kind=2, n_segments=0), "n_segments = 0"),
     ("target", dict(noise_std=-1.0), "noise_std"),
 ])
-def test_bad_parameter_is_an_error_with_a_message(built_fmus, capfd, fmu, parameters, message):
+def test_bad_parameter_is_an_error_with_a_message(built_fmus, fmu_messages, fmu, parameters, message):
     """The problem is logged as an error at exitInitializationMode; every doStep then
     returns fmi2Discard (pythonfmu has no fmi2Error for a Python FMU, see fsr.fmi_support)."""
     loaded = Loaded(built_fmus[fmu], parameters)
@@ -168,12 +168,11 @@ def test_bad_parameter_is_an_error_with_a_message(built_fmus, capfd, fmu, parame
     with pytest.raises(FMICallException) as raised:
         loaded.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=T)
     assert raised.value.status == 2
-    out = capfd.readouterr()
-    log = out.out + out.err
+    log = fmu_messages()
     assert message in log and "not initialised at t = 0 s" in log and "Traceback" not in log
 
 
-def test_non_finite_command_is_an_error_naming_the_time(built_fmus, capfd):
+def test_non_finite_command_is_an_error_naming_the_time(built_fmus, fmu_messages):
     tracker = Loaded(built_fmus["tracker"])
     tracker.fmu.exitInitializationMode()
     inputs = tracker_inputs(np.random.default_rng(0), Robot())
@@ -183,4 +182,4 @@ def test_non_finite_command_is_an_error_naming_the_time(built_fmus, capfd):
     with pytest.raises(FMICallException) as raised:
         tracker.fmu.doStep(currentCommunicationPoint=0.125, communicationStepSize=T)
     assert raised.value.status in (2, 3)  # fmi2Discard / fmi2Error
-    assert "non-finite command at t = 0.125 s" in capfd.readouterr().out
+    assert "non-finite command at t = 0.125 s" in fmu_messages()
