@@ -140,8 +140,10 @@ class Robot:
         self.K = self._stiffness()
         self.G = self._input_matrix()
         self._M_constant = self._constant_mass()
-        self._mass_patterns = np.array([_mirrored(*entry).ravel() for entry in self._mass_pattern_list()])
+        self._M_constant_flat = self._M_constant.ravel()
+        self._mass_entry_coefficient, self._mass_entry_scale = self._mass_entries()
         self._velocity_basis = self._velocity_rows()
+        self._load_map = np.vstack([-self._velocity_basis, self.G.T, -self.K[N_RIGID:]])
         self._modal_functionals = self._modal_columns(lam=True)
         self._modal_rate_functionals = self._modal_columns(lam=False)
 
@@ -195,6 +197,15 @@ class Robot:
                 (th2, XI1, PL1), (th3, XI1, PL1), (th3, XI2, PL2),                     # T_i . n_j
                 (XI1, XI2, np.outer(PL1, Pt2))]                                        # n_1 . n_2
 
+    def _mass_entries(self):
+        """For each entry j of M (flattened, 256): the index k(j) of the one coefficient it
+        depends on and the factor P_k(j) of the pattern, so M = M_0 + P_k(j) c_k(j) (R5).
+        Entries of M_0 alone get factor 0."""
+        patterns = np.array([_mirrored(*entry).ravel() for entry in self._mass_pattern_list()])
+        assert np.all(np.count_nonzero(patterns, axis=0) <= 1), "an entry of M with two coefficients"
+        coefficient = np.argmax(patterns != 0, axis=0)
+        return coefficient, patterns[coefficient, np.arange(N_Q * N_Q)]
+
     def _velocity_rows(self) -> np.ndarray:
         """E_h of Eq. (R7): h = g E_h. (20, 16)."""
         E = np.zeros((N_RIGID + 4 + N_ELASTIC, N_Q))
@@ -242,8 +253,8 @@ class Robot:
 
     def dynamics(self, q: np.ndarray, qd: np.ndarray):
         """(M(q), h(q, qd)) sharing one evaluation of the kinematics."""
-        if q.shape != np.broadcast_shapes(q.shape, qd.shape):  # qd adds batch dimensions
-            return self.mass_matrix(q), self.velocity_term(q, qd)
+        if q.shape != qd.shape and q.shape != np.broadcast_shapes(q.shape, qd.shape):
+            return self.mass_matrix(q), self.velocity_term(q, qd)  # qd adds batch dimensions
         coefficients = _per_configuration(self._dynamics_coefficients_at, q, qd)
         return (self._mass_from(coefficients[..., :N_MASS_COEFFICIENTS]),
                 coefficients[..., N_MASS_COEFFICIENTS:] @ self._velocity_basis)
@@ -253,9 +264,9 @@ class Robot:
         return _per_configuration(self._velocity_coefficients_at, q, qd) @ self._velocity_basis
 
     def _mass_from(self, coefficients: np.ndarray) -> np.ndarray:
-        """M = M_0 + sum_k c_k P_k, Eq. (R5). (..., 27) -> (..., 16, 16)."""
-        flat = coefficients @ self._mass_patterns
-        return self._M_constant + flat.reshape(coefficients.shape[:-1] + (N_Q, N_Q))
+        """M = M_0 + sum_k c_k P_k, Eq. (R5), entry by entry. (..., 27) -> (..., 16, 16)."""
+        flat = self._M_constant_flat + coefficients.take(self._mass_entry_coefficient, axis=-1) * self._mass_entry_scale
+        return flat.reshape(flat.shape[:-1] + (N_Q, N_Q))
 
     def _mass_coefficients_at(self, q):
         return self._mass_coefficients(self._pose(q))
@@ -266,6 +277,13 @@ class Robot:
     def _dynamics_coefficients_at(self, q, qd):
         pose = self._pose(q)
         return self._mass_coefficients(pose) + self._velocity_coefficients(pose, qd)
+
+    def _acceleration_coefficients_at(self, q, qd, F, damping):
+        """[c (27), g (20), F (16), xi + damping xi' (10)]: c gives M (R5), the rest times
+        `_load_map` the right-hand side G F - h - K (q + damping qd) of Eq. (19)."""
+        pose = self._pose(q)
+        deflection = [x + damping * v for x, v in zip(pose[-2], qd[N_RIGID:].tolist())]
+        return self._mass_coefficients(pose) + self._velocity_coefficients(pose, qd) + F.tolist() + deflection
 
     def _pose(self, q: np.ndarray) -> tuple:
         """One configuration q (16,) as Python floats: cosines and sines of th0..th3, the tip
@@ -343,9 +361,10 @@ class Robot:
     def acceleration(self, q, qd, F, damping: float = 0.0) -> np.ndarray:
         """qdd from Eq. (19), M qdd = G F - h - K q - damping K qd (stiffness-proportional
         structural damping, coefficient [s], default none). (..., 16) x3 -> (..., 16)."""
-        M, h = self.dynamics(q, qd)
-        rhs = self.generalized_force(F) - h - (q + damping * qd) @ self.K
-        return _solve_spd(M, rhs)
+        coefficients = _per_configuration(
+            lambda *configuration: self._acceleration_coefficients_at(*configuration, damping), q, qd, F)
+        return _solve_spd(self._mass_from(coefficients[..., :N_MASS_COEFFICIENTS]),
+                          coefficients[..., N_MASS_COEFFICIENTS:] @ self._load_map)
 
     # ------------------------------------------------------------------ energy, momenta
     def kinetic_energy(self, q, qd) -> np.ndarray:
@@ -484,7 +503,7 @@ def _per_configuration(function, *arrays) -> np.ndarray:
     """function(q (16,), ...) -> list of k floats at every configuration of the arrays
     (..., 16) broadcast together -> (..., k)."""
     if all(a.ndim == 1 for a in arrays):
-        return np.array(function(*arrays))
+        return np.fromiter(function(*arrays), float)
     rows = np.broadcast_arrays(*arrays)
     values = np.array([function(*configuration)
                        for configuration in zip(*(r.reshape(-1, N_Q) for r in rows))])
@@ -498,10 +517,10 @@ def _arm_dots(a: list, b: list) -> tuple:
 
 
 def _solve_spd(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """x with M x = rhs, M symmetric positive definite (..., 16, 16): LAPACK dposv for one
-    system (its Cholesky solve costs a fifth of np.linalg.solve's call), else np.linalg.solve."""
+    """x with M x = rhs, M symmetric positive definite (..., 16, 16), overwritten: LAPACK
+    dposv for one system (a tenth of np.linalg.solve's cost there), else np.linalg.solve."""
     if M.ndim == 2 and rhs.ndim == 1:
-        _, x, info = dposv(M, rhs)
+        _, x, info = dposv(M.T, rhs, overwrite_a=True)  # M.T: M itself, in Fortran order
         if info != 0:
             raise np.linalg.LinAlgError(f"the mass matrix is not positive definite (dposv info {info})")
         return x

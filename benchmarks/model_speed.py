@@ -1,0 +1,109 @@
+"""Cost of the robot model's dynamics (fsr.robot) and of the plant built on it.
+
+Prints microseconds per evaluation of M(q), h(q, qd) and qdd (one configuration, 16 dof),
+per partition() (a batch of 61 configurations), the wall time of PlantModel.advance over
+5 s at T = 1 ms with the default internal step (4 RK4 substeps, 80,000 evaluations of qdd),
+and, when fmus/plant builds, the wall time of the plant FMU driven through fmpy for the same
+5 s with F held. Run from the repository root: .venv/bin/python benchmarks/model_speed.py
+"""
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "fmus"), str(ROOT)]
+
+from fsr.partition import partition  # noqa: E402
+from fsr.plant import PlantModel  # noqa: E402
+from fsr.robot import Robot, paper_initial_state  # noqa: E402
+
+DURATION = 5.0  # [s] simulated
+STEP = 1e-3  # [s] communication step T
+F_HELD = np.r_[10.0, 5.0, 2.0, 1.0, 1.0, 0.5, np.zeros(10)]
+
+
+def microseconds(function, number: int) -> float:
+    """Best of five timings of `number` calls, per call [us]."""
+    return min(timeit.repeat(function, number=number, repeat=5)) / number * 1e6
+
+
+def machine() -> str:
+    """nproc and the head of lscpu (the machine is shared: timings are noisy)."""
+    lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()[:10]
+    return "\n".join([f"{platform.python_implementation()} {platform.python_version()}, numpy {np.__version__}, "
+                      f"nproc = {os.cpu_count()}", *lscpu])
+
+
+def model_costs(robot: Robot, plant: PlantModel) -> None:
+    q, qd = paper_initial_state()
+    qd = qd + 0.1
+    print(f"M(q)            {microseconds(lambda: robot.mass_matrix(q), 5000):8.1f} us")
+    print(f"h(q, qd)        {microseconds(lambda: robot.velocity_term(q, qd), 5000):8.1f} us")
+    print(f"qdd (plant)     {microseconds(lambda: plant.acceleration(q, qd, F_HELD), 5000):8.1f} us")
+    print(f"partition (61)  {microseconds(lambda: partition(robot, q[:6], qd[:6]), 200):8.1f} us")
+
+
+def plant_wall_time(plant: PlantModel) -> float:
+    """PlantModel.advance over DURATION at STEP with the default h_max [s of wall time]."""
+    q, qd = paper_initial_state()
+    start = time.perf_counter()
+    for _ in range(round(DURATION / STEP)):
+        q, qd = plant.advance(q, qd, F_HELD, STEP)
+    return time.perf_counter() - start
+
+
+def fmu_wall_time() -> float | None:
+    """The plant FMU through fmpy's FMU2Slave over DURATION at STEP [s], None if it does not build."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from master.build import build_fmus
+
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            fmu = build_fmus(ROOT, Path(tmp), ["plant"])[0]
+        except Exception as error:  # the FMU build belongs to others; report and go on
+            print(f"plant FMU: not built ({type(error).__name__}: {error})")
+            return None
+        description = read_model_description(fmu)
+        refs = {v.name: v.valueReference for v in description.modelVariables}
+        inputs = [refs[f"F[{k}]"] for k in range(1, 17)]
+        outputs = [v.valueReference for v in description.modelVariables if v.causality == "output"]
+        slave = FMU2Slave(guid=description.guid, unzipDirectory=extract(fmu, os.path.join(tmp, "unzipped")),
+                          modelIdentifier=description.coSimulation.modelIdentifier, instanceName="plant")
+        slave.instantiate()
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        slave.setReal(inputs, list(F_HELD))
+        start = time.perf_counter()
+        for k in range(round(DURATION / STEP)):
+            slave.doStep(currentCommunicationPoint=k * STEP, communicationStepSize=STEP)
+            slave.getReal(outputs)
+        elapsed = time.perf_counter() - start
+        slave.terminate()
+        slave.freeInstance()
+        return elapsed
+
+
+def main() -> None:
+    print(machine(), "\n")
+    robot = Robot()
+    plant = PlantModel(robot)
+    model_costs(robot, plant)
+    print(f"plant, {DURATION:g} s at T = {STEP:g} s (numpy): {plant_wall_time(plant):.2f} s wall")
+    elapsed = fmu_wall_time()
+    if elapsed is not None:
+        print(f"plant FMU, {DURATION:g} s at T = {STEP:g} s (fmpy FMU2Slave): {elapsed:.2f} s wall")
+
+
+if __name__ == "__main__":
+    main()
