@@ -58,7 +58,6 @@ Every function accepts leading batch dimensions (..., 16) and broadcasts q again
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -73,6 +72,7 @@ XI1 = slice(6, 6 + N_MODES)
 XI2 = slice(6 + N_MODES, 6 + 2 * N_MODES)
 XI = (XI1, XI2)
 N_MASS_COEFFICIENTS = 27  # the c_k of Eq. (R5)
+VECTORISED_BATCH = 16  # from this batch size on, the scalar arithmetic runs on numpy columns
 _X0, _Y0, _TH = 0, 1, (2, 3, 4, 5)
 
 
@@ -282,18 +282,19 @@ class Robot:
         """[c (27), g (20), F (16), xi + damping xi' (10)]: c gives M (R5), the rest times
         `_load_map` the right-hand side G F - h - K (q + damping qd) of Eq. (19)."""
         pose = self._pose(q)
-        deflection = [x + damping * v for x, v in zip(pose[-2], qd[N_RIGID:].tolist())]
-        return self._mass_coefficients(pose) + self._velocity_coefficients(pose, qd) + F.tolist() + deflection
+        deflection = [x + damping * v for x, v in zip(pose[-2], _columns(qd[..., N_RIGID:]))]
+        return [*self._mass_coefficients(pose), *self._velocity_coefficients(pose, qd), *_columns(F), *deflection]
 
     def _pose(self, q: np.ndarray) -> tuple:
         """One configuration q (16,) as Python floats: cosines and sines of th0..th3, the tip
         deflections u_i [m], pb_i = Phibar_i^T xi_i [kg], the joint columns t_0, t_1, t_2 of
         (R1) [m], xi (10) and Lam xi (10) [kg]."""
         L0, L1, L2 = self._lengths
-        x = q.tolist()
-        u1, pb1, u2, pb2, *lam_xi = (q @ self._modal_functionals).tolist()
-        c0, c1, c2, c3 = map(math.cos, x[2:6])
-        s0, s1, s2, s3 = map(math.sin, x[2:6])
+        x = _columns(q)
+        u1, pb1, u2, pb2, *lam_xi = _columns(_row_products(q, self._modal_functionals))
+        angles = q[..., 2:6]
+        c0, c1, c2, c3 = _columns(np.cos(angles))
+        s0, s1, s2, s3 = _columns(np.sin(angles))
         return (c0, s0, c1, s1, c2, s2, c3, s3, u1, pb1, u2, pb2,
                 -L0 * c0, -L0 * s0, -L1 * s1 - u1 * c1, L1 * c1 - u1 * s1,
                 -L2 * s2 - u2 * c2, L2 * c2 - u2 * s2, x[6:], lam_xi)
@@ -325,9 +326,9 @@ class Robot:
         L0, L1, L2 = self._lengths
         m1, m2, m3 = self._body_masses
         S1, S2, S3 = self._body_moments
-        v = qd.tolist()
+        v = _columns(qd)
         w0, w1, w2, w3 = v[2:6]
-        ud1, pbd1, ud2, pbd2 = (qd @ self._modal_rate_functionals).tolist()
+        ud1, pbd1, ud2, pbd2 = _columns(_row_products(qd, self._modal_rate_functionals))
         xdLx1, xdLx2 = _arm_dots(v[6:], lam_xi)
         k = L0 * w0 * w0                                      # alpha_1 = -L0 th0'^2 n0
         ax, ay = k * s0, -k * c0
@@ -500,14 +501,30 @@ def _mirrored(rows, columns, value) -> np.ndarray:
 
 
 def _per_configuration(function, *arrays) -> np.ndarray:
-    """function(q (16,), ...) -> list of k floats at every configuration of the arrays
-    (..., 16) broadcast together -> (..., k)."""
+    """function(q (16,), ...) -> k coefficients at every configuration of the arrays (..., 16)
+    broadcast together -> (..., k). One configuration: Python floats. A batch: one
+    configuration at a time below VECTORISED_BATCH, else the same arithmetic on (n,) columns
+    (every operation is elementwise or per row, so the bits do not depend on the batch)."""
     if all(a.ndim == 1 for a in arrays):
         return np.fromiter(function(*arrays), float)
-    rows = np.broadcast_arrays(*arrays)
-    values = np.array([function(*configuration)
-                       for configuration in zip(*(r.reshape(-1, N_Q) for r in rows))])
-    return values.reshape(rows[0].shape[:-1] + values.shape[-1:])
+    arrays = np.broadcast_arrays(*arrays)
+    rows = [a.reshape(-1, a.shape[-1]) for a in arrays]
+    if len(rows[0]) < VECTORISED_BATCH:
+        values = np.array([function(*configuration) for configuration in zip(*rows)])
+    else:
+        values = np.array(function(*rows)).T
+    return values.reshape(arrays[0].shape[:-1] + values.shape[-1:])
+
+
+def _columns(a: np.ndarray) -> list:
+    """The last axis of a as a list: floats for a (k,), (n,) arrays for a (n, k)."""
+    return a.tolist() if a.ndim == 1 else list(a.T)
+
+
+def _row_products(a: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """a @ A row by row, (..., m) @ (m, k) -> (..., k): the same BLAS call (vector times
+    matrix) for every row, so a batch gives the bits of one configuration at a time."""
+    return a @ A if a.ndim == 1 else (a[..., None, :] @ A)[..., 0, :]
 
 
 def _arm_dots(a: list, b: list) -> tuple:
@@ -520,7 +537,7 @@ def _solve_spd(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """x with M x = rhs, M symmetric positive definite (..., 16, 16), overwritten: LAPACK
     dposv for one system (a tenth of np.linalg.solve's cost there), else np.linalg.solve."""
     if M.ndim == 2 and rhs.ndim == 1:
-        _, x, info = dposv(M.T, rhs, overwrite_a=True)  # M.T: M itself, in Fortran order
+        _, x, info = dposv(M.T, rhs, 0, 1)  # M.T: M in Fortran order; upper triangle, overwritten
         if info != 0:
             raise np.linalg.LinAlgError(f"the mass matrix is not positive definite (dposv info {info})")
         return x
