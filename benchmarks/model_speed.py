@@ -39,8 +39,9 @@ def microseconds(function, number: int) -> float:
 def machine() -> str:
     """nproc and the head of lscpu (the machine is shared: timings are noisy)."""
     lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()[:10]
-    return "\n".join([f"{platform.python_implementation()} {platform.python_version()}, numpy {np.__version__}, "
-                      f"nproc = {os.cpu_count()}", *lscpu])
+    nproc = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip()
+    versions = f"{platform.python_implementation()} {platform.python_version()}, numpy {np.__version__}"
+    return "\n".join([f"{versions}, nproc = {nproc}", *lscpu])
 
 
 def model_costs(robot: Robot, plant: PlantModel) -> None:

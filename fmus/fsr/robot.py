@@ -30,11 +30,16 @@ M[th_i, xi_i] = mu_(i+1) L_i Phi_i(L_i) + Phitilde_i) and, for j < i, R = (x0, y
 
     M[R, th_i] = T_i,   M[th_j, th_i] = t_j . T_i,   M[th_i, th_i] += mu_(i+1) u_i^2 + xi_i^T Lam_i xi_i,
     M[R, xi_i] = n_i Pt_i^T,   M[th_j, xi_i] = (t_j . n_i) Pt_i^T,   M[th_i, xi_j] = (T_i . n_j) Phi_j(L_j)^T,
-    M[xi_1, xi_2] = (n_1 . n_2) Phi_1(L_1) Pt_2^T,   and the mirror images.               (R4)
+    M[xi_1, xi_2] = (n_1 . n_2) Phi_1(L_1) Pt_2^T,   and the mirror images                (R4)
 
-So M = M_0 + sum_k c_k(q) P_k (R5) with 27 scalar coefficients c_k (planar dot products) and
-constant symmetric patterns P_k, and every entry of M depends on one c_k only: M is one
-(27,) x (27, 256) product, and a batch gives the same bits as one configuration at a time.
+(the u_i, xi term for i = 1, 2 only). So M = M_0 + sum_k c_k(q) P_k with 27 scalar coefficients
+c_k [kg, kg m, kg m^2, 1] (the entries of R3-R4 that vary: components of T_i and n_i, the dot
+products, the u_i, xi terms) and constant symmetric (16, 16) patterns P_k [1, kg, kg m]. Every
+entry j of M depends on one coefficient k(j) only, so M is formed entry by entry,
+
+    M_j = (M_0)_j + (P_k(j))_j c_k(j),                                                  (R5)
+
+with no sums: a batch gives the same bits as one configuration at a time.
 
 Velocity term, Eq. (19): h = sum_bodies int rho J_p^T (dJ_p/dt qd) dD, the generalised
 inertia force of the velocity-dependent point accelerations, which equals the Christoffel
@@ -49,16 +54,27 @@ the resultant inertia forces of the bodies f_i = m_i alpha_i - th_i' (S_i th_i' 
     h[th_i] = t_i . F_(i+1) + (S_i n_i - pb_i e_i) . alpha_i + 2 th_i' xi_i'^T Lam_i xi_i,
     h[xi_i] = (n_i . F_(i+1)) Phi_i(L_i) + (n_i . alpha_i) Phibar_i - th_i'^2 Lam_i xi_i,   (R7)
 
-h = g(q, qd) E_h with 20 coefficients g and a constant (20, 16) basis E_h.
+that is h = g(q, qd) E_h with 20 coefficients g [N, N m] (h[R], h[th0..th3], the two factors
+of Phi_i(L_i) and Phibar_i, -th_i'^2 Lam_i xi_i) and a constant basis E_h (20, 16). The
+right-hand side of Eq. (19) is one product of a coefficient row with a constant map,
 
-The scalar work (cosines, dot products, R3-R7) runs on Python floats, one configuration at a
-time, since numpy's per-call cost exceeds the arithmetic on such small arrays; the modal
-functionals (u_i, pb_i, Lam xi) and the products with the constant patterns are numpy.
+    G F - h - K (q + damping qd) = [g, F, xi + damping xi'] [-E_h; G^T; -K[xi rows]],    (R8)
+
+and M qdd = (R8) is solved by Cholesky (LAPACK dposv; M is symmetric positive definite).
+
+Evaluation. The scalar work (cosines, R3, R4, R6, R7) is written once, on the columns of q and
+qd: Python floats for one configuration (numpy's per-call cost, about 0.5 us, exceeds the
+arithmetic on such small arrays twentyfold), one configuration at a time for batches smaller
+than VECTORISED_BATCH, and the same expressions on (n,) numpy columns for larger batches. The
+modal functionals (u_i, pb_i, ud_i, pbd_i, Lam_i xi_i) are one vector-times-matrix product per
+configuration; (R5) and (R8) are numpy. Every operation is elementwise or per configuration,
+so the results do not depend on how the configurations are batched.
 Every function accepts leading batch dimensions (..., 16) and broadcasts q against qd.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from itertools import chain
 
 import numpy as np
 from scipy.linalg.lapack import dposv
@@ -74,6 +90,7 @@ XI = (XI1, XI2)
 N_MASS_COEFFICIENTS = 27  # the c_k of Eq. (R5)
 VECTORISED_BATCH = 16  # from this batch size on, the scalar arithmetic runs on numpy columns
 _X0, _Y0, _TH = 0, 1, (2, 3, 4, 5)
+_QUARTER_TURN = np.array([-1.0, 1.0])  # n = e[::-1] * _QUARTER_TURN: [cos, sin] -> [-sin, cos]
 
 
 class ModelParameterError(ValueError):
@@ -115,8 +132,10 @@ def paper_initial_state() -> tuple[np.ndarray, np.ndarray]:
 
 def _frames(theta: np.ndarray):
     """e(th), n(th) for angles (..., k) -> two (..., k, 2) arrays."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([c, s], axis=-1), np.stack([-s, c], axis=-1)
+    e = np.empty(np.shape(theta) + (2,))
+    e[..., 0] = np.cos(theta)
+    e[..., 1] = np.sin(theta)
+    return e, e[..., ::-1] * _QUARTER_TURN
 
 
 class Robot:
@@ -146,6 +165,8 @@ class Robot:
         self._load_map = np.vstack([-self._velocity_basis, self.G.T, -self.K[N_RIGID:]])
         self._modal_functionals = self._modal_columns(lam=True)
         self._modal_rate_functionals = self._modal_columns(lam=False)
+        self._tip_map = self._modal_rate_functionals[:, ::2].copy()  # q @ _tip_map = [u_1, u_2]
+        self._qbar_map = np.hstack([np.eye(N_Q, N_RIGID), self._tip_map])  # q @ _qbar_map = qbar
 
     # ------------------------------------------------------------------ constant matrices
     def _stiffness(self) -> np.ndarray:
@@ -229,8 +250,7 @@ class Robot:
     # ------------------------------------------------------------------ kinematics
     def tip_deflections(self, q: np.ndarray) -> np.ndarray:
         """q_u = [u_1(L1), u_2(L2)], Eq. (10). q: (..., 16) -> (..., 2) [m]."""
-        return np.stack([q[..., XI1] @ self.arms[0].Phi_L, q[..., XI2] @ self.arms[1].Phi_L],
-                        axis=-1)
+        return q @ self._tip_map
 
     def joint_jacobians(self, q: np.ndarray) -> np.ndarray:
         """J_O for the joints O1, O2, O3: V_Oi = J_Oi qd. q: (..., 16) -> (..., 3, 2, 16) [1, m]."""
@@ -252,7 +272,7 @@ class Robot:
         return self._mass_from(_per_configuration(self._mass_coefficients_at, q))
 
     def dynamics(self, q: np.ndarray, qd: np.ndarray):
-        """(M(q), h(q, qd)) sharing one evaluation of the kinematics."""
+        """(M(q), h(q, qd)) sharing one evaluation of the kinematics. -> (..., 16, 16), (..., 16)."""
         if q.shape != qd.shape and q.shape != np.broadcast_shapes(q.shape, qd.shape):
             return self.mass_matrix(q), self.velocity_term(q, qd)  # qd adds batch dimensions
         coefficients = _per_configuration(self._dynamics_coefficients_at, q, qd)
@@ -264,31 +284,36 @@ class Robot:
         return _per_configuration(self._velocity_coefficients_at, q, qd) @ self._velocity_basis
 
     def _mass_from(self, coefficients: np.ndarray) -> np.ndarray:
-        """M = M_0 + sum_k c_k P_k, Eq. (R5), entry by entry. (..., 27) -> (..., 16, 16)."""
-        flat = self._M_constant_flat + coefficients.take(self._mass_entry_coefficient, axis=-1) * self._mass_entry_scale
+        """M entry by entry from its coefficient, Eq. (R5). (..., 27) -> (..., 16, 16)."""
+        coefficient_of_entry = coefficients.take(self._mass_entry_coefficient, axis=-1)
+        flat = self._M_constant_flat + coefficient_of_entry * self._mass_entry_scale
         return flat.reshape(flat.shape[:-1] + (N_Q, N_Q))
 
     def _mass_coefficients_at(self, q):
+        """c of Eq. (R5) at q (16,) or (n, 16) (see `_per_configuration`)."""
         return self._mass_coefficients(self._pose(q))
 
     def _velocity_coefficients_at(self, q, qd):
+        """g of Eq. (R7) at (q, qd)."""
         return self._velocity_coefficients(self._pose(q), qd)
 
     def _dynamics_coefficients_at(self, q, qd):
+        """[c (27), g (20)] at (q, qd), sharing the pose."""
         pose = self._pose(q)
         return self._mass_coefficients(pose) + self._velocity_coefficients(pose, qd)
 
     def _acceleration_coefficients_at(self, q, qd, F, damping):
         """[c (27), g (20), F (16), xi + damping xi' (10)]: c gives M (R5), the rest times
-        `_load_map` the right-hand side G F - h - K (q + damping qd) of Eq. (19)."""
+        `_load_map` the right-hand side G F - h - K (q + damping qd) of Eq. (19), (R8)."""
         pose = self._pose(q)
         deflection = [x + damping * v for x, v in zip(pose[-2], _columns(qd[..., N_RIGID:]))]
-        return [*self._mass_coefficients(pose), *self._velocity_coefficients(pose, qd), *_columns(F), *deflection]
+        return [*self._mass_coefficients(pose), *self._velocity_coefficients(pose, qd),
+                *_columns(F), *deflection]
 
     def _pose(self, q: np.ndarray) -> tuple:
-        """One configuration q (16,) as Python floats: cosines and sines of th0..th3, the tip
-        deflections u_i [m], pb_i = Phibar_i^T xi_i [kg], the joint columns t_0, t_1, t_2 of
-        (R1) [m], xi (10) and Lam xi (10) [kg]."""
+        """What (R3)-(R7) need of q (16,) [Python floats] or (n, 16) [(n,) columns]: cosines
+        and sines of th0..th3, the tip deflections u_i [m], pb_i = Phibar_i^T xi_i [kg], the
+        components of the joint columns t_0, t_1, t_2 of (R1) [m], xi (10) and Lam xi (10) [kg]."""
         L0, L1, L2 = self._lengths
         x = _columns(q)
         u1, pb1, u2, pb2, *lam_xi = _columns(_row_products(q, self._modal_functionals))
@@ -370,11 +395,11 @@ class Robot:
     # ------------------------------------------------------------------ energy, momenta
     def kinetic_energy(self, q, qd) -> np.ndarray:
         """T = 1/2 qd^T M qd, Eq. (13). -> (...) [J]."""
-        return 0.5 * np.einsum("...i,...ij,...j->...", qd, self.mass_matrix(q), qd)
+        return 0.5 * _quadratic_form(self.mass_matrix(q), qd)
 
     def potential_energy(self, q) -> np.ndarray:
         """V = 1/2 q^T K q, Eq. (14). -> (...) [J]."""
-        return 0.5 * np.einsum("...i,ij,...j->...", q, self.K, q)
+        return 0.5 * _quadratic_form(self.K, q)
 
     def energy(self, q, qd) -> np.ndarray:
         """Total mechanical energy T + V [J]."""
@@ -434,10 +459,9 @@ class Robot:
     # ------------------------------------------------------------------ output kinematics
     def qbar(self, q, qd=None):
         """qbar = [q_r, q_u] (8) of Sec. IV (and its rate when qd is given)."""
-        qb = np.concatenate([q[..., :N_RIGID], self.tip_deflections(q)], axis=-1)
         if qd is None:
-            return qb
-        return qb, np.concatenate([qd[..., :N_RIGID], self.tip_deflections(qd)], axis=-1)
+            return q @ self._qbar_map
+        return q @ self._qbar_map, qd @ self._qbar_map
 
     def end_effector(self, qbar) -> np.ndarray:
         """y_e = [x_e, y_e, th_e], Eq. (31). qbar: (..., 8) -> (..., 3) [m, m, rad]."""
@@ -492,6 +516,11 @@ def _cross2(r: np.ndarray, v: np.ndarray) -> np.ndarray:
     return r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]
 
 
+def _quadratic_form(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """x^T A x for A (..., m, m), x (..., m) broadcast -> (...)."""
+    return (x[..., None, :] @ A @ x[..., :, None])[..., 0, 0]
+
+
 def _mirrored(rows, columns, value) -> np.ndarray:
     """A symmetric (16, 16) pattern holding value at [rows, columns] and its transpose."""
     P = np.zeros((N_Q, N_Q))
@@ -507,13 +536,22 @@ def _per_configuration(function, *arrays) -> np.ndarray:
     (every operation is elementwise or per row, so the bits do not depend on the batch)."""
     if all(a.ndim == 1 for a in arrays):
         return np.fromiter(function(*arrays), float)
-    arrays = np.broadcast_arrays(*arrays)
-    rows = [a.reshape(-1, a.shape[-1]) for a in arrays]
+    rows, batch = _rows(arrays)
     if len(rows[0]) < VECTORISED_BATCH:
-        values = np.array([function(*configuration) for configuration in zip(*rows)])
+        values = np.fromiter(chain.from_iterable(function(*configuration) for configuration in zip(*rows)),
+                             float).reshape(len(rows[0]), -1)
     else:
         values = np.array(function(*rows)).T
-    return values.reshape(arrays[0].shape[:-1] + values.shape[-1:])
+    return values.reshape(batch + values.shape[-1:])
+
+
+def _rows(arrays) -> tuple[list, tuple]:
+    """Arrays (..., k_i) broadcast over their batch dimensions -> ([(n, k_i)], batch shape)."""
+    shapes = {a.shape[:-1] for a in arrays}
+    batch = shapes.pop() if len(shapes) == 1 else np.broadcast_shapes(*shapes)
+    full = [a if a.shape[:-1] == batch else np.broadcast_to(a, batch + a.shape[-1:]) for a in arrays]
+    rows = [a.reshape(-1, a.shape[-1]) for a in full]
+    return rows, batch
 
 
 def _columns(a: np.ndarray) -> list:
@@ -534,8 +572,8 @@ def _arm_dots(a: list, b: list) -> tuple:
 
 
 def _solve_spd(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """x with M x = rhs, M symmetric positive definite (..., 16, 16), overwritten: LAPACK
-    dposv for one system (a tenth of np.linalg.solve's cost there), else np.linalg.solve."""
+    """x with M x = rhs, M symmetric positive definite (..., 16, 16), overwritten; rhs (..., 16).
+    One system: LAPACK dposv (Cholesky), a tenth of np.linalg.solve's cost; batches: np.linalg.solve."""
     if M.ndim == 2 and rhs.ndim == 1:
         _, x, info = dposv(M.T, rhs, 0, 1)  # M.T: M in Fortran order; upper triangle, overwritten
         if info != 0:
