@@ -1,0 +1,145 @@
+"""Write the robot scenarios of SPEC section 5 into ssp/<name>/ (SystemStructure.ssd and one
+.ssv file per component whose parameters differ from the FMU's defaults).
+
+All scenarios share one wiring of the four FMUs (the closed loop of the paper); they differ
+in parameters, step and stop time. Run `python ssp/make_scenarios.py` after changing this
+file; a test checks that the committed folders are what it writes.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+NAMESPACES = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
+              'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
+              'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"')
+
+
+def _vector(start: str, end: str, n: int, start_offset: int = 0, end_offset: int = 0):
+    """Connections start[i + start_offset] -> end[i + end_offset], i = 1..n."""
+    (se, sv), (ee, ev) = start.split("."), end.split(".")
+    return [((se, f"{sv}[{i + start_offset}]"), (ee, f"{ev}[{i + end_offset}]")) for i in range(1, n + 1)]
+
+
+def closed_loop() -> list[tuple[tuple[str, str], tuple[str, str]]]:
+    """The connections of the paper's loop: target -> tracker -> lqr -> plant -> both."""
+    wires = []
+    for name in ("yt", "ytd", "ytdd"):
+        wires += _vector(f"target.{name}", f"tracker.{name}", 3)
+    for name in ("q", "qd"):
+        wires += _vector(f"plant.{name}", f"tracker.{name}", 6)
+    for name in ("u_tip", "u_tip_d", "u_tip_dd"):
+        wires += _vector(f"plant.{name}", f"tracker.{name}", 2)
+    wires += _vector("tracker.F", "plant.F", 6)
+    wires += _vector("lqr.tau", "plant.F", 10, end_offset=6)
+    for name in ("w1", "w2", "w1d", "w2d"):
+        wires += _vector(f"plant.{name}", f"lqr.{name}", 5)
+    for name in ("q", "qd"):
+        wires += _vector(f"plant.{name}", f"lqr.{name}", 16)
+    wires += _vector("plant.qdd", "lqr.qdd", 6)
+    wires += _vector("tracker.u_r", "lqr.u_r", 6)
+    wires += [(("tracker", "F[5]"), ("lqr", "M2")), (("tracker", "F[6]"), ("lqr", "M3"))]
+    return wires
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    purpose: str
+    step: float
+    stop: float = 5.0
+    parameters: dict[str, dict[str, float | int]] = field(default_factory=dict)
+
+
+# The paper's final scheme: modified tracker (Sec. IV, delta_i = 20, eps_sat = 0.02), LQR on
+# Eq. (64) with the Eq. (59) compensation. tip_acceleration = 0: see docs/findings.md.
+FINAL_TRACKER = {"algorithm": 2, "case": 2, "eps_sat": 0.02, "tip_acceleration": 0}
+FINAL_LQR = {"compensation": 2, "design_model": 1}
+
+SCENARIOS = [
+    Scenario("docking_case2", "the paper's final scheme, case 2 (Eq. 70)", step=1e-4,
+             parameters={"tracker": FINAL_TRACKER, "lqr": FINAL_LQR}),
+    Scenario("docking_case1", "the paper's final scheme, case 1 (Eq. 69)", step=1e-4,
+             parameters={"tracker": {**FINAL_TRACKER, "case": 1}, "lqr": FINAL_LQR}),
+    Scenario("docking_paper_T", "docking_case2 at the paper's T = 1 ms", step=1e-3,
+             parameters={"tracker": FINAL_TRACKER, "lqr": FINAL_LQR}),
+    Scenario("bursting", "the original law of Sec. III on the rigid plant, T = 2 ms", step=2e-3,
+             parameters={"tracker": {"algorithm": 1, "case": 1}, "lqr": {"enabled": 0},
+                         "plant": {"rigid": 1}}),
+    Scenario("instability", "docking_case2 with the Eq. (50) compensation", step=1e-4,
+             parameters={"tracker": FINAL_TRACKER, "lqr": {**FINAL_LQR, "compensation": 1}}),
+    Scenario("no_vibration_control", "docking_case2 with the LQR disabled", step=1e-4,
+             parameters={"tracker": FINAL_TRACKER, "lqr": {**FINAL_LQR, "enabled": 0}}),
+]
+
+
+def _parameter_set(name: str, values: dict[str, float | int]) -> str:
+    lines = [f'<?xml version="1.0" encoding="UTF-8"?>',
+             f'<ssv:ParameterSet {NAMESPACES} version="1.0" name="{name}">', "  <ssv:Parameters>"]
+    for parameter, value in values.items():
+        kind = "Integer" if isinstance(value, int) else "Real"
+        lines.append(f'    <ssv:Parameter name="{parameter}"><ssv:{kind} value="{value!r}"/></ssv:Parameter>')
+    lines += ["  </ssv:Parameters>", "</ssv:ParameterSet>", ""]
+    return "\n".join(lines)
+
+
+def _system(scenario: Scenario) -> str:
+    wires = closed_loop()
+    connectors: dict[str, list[tuple[str, str]]] = {n: [] for n in ("target", "tracker", "lqr", "plant")}
+    for (se, sv), (ee, ev) in wires:
+        connectors[se].append((sv, "output"))
+        connectors[ee].append((ev, "input"))
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
+             f"<!-- {scenario.name}: {scenario.purpose}. Written by ssp/make_scenarios.py. -->",
+             f'<ssd:SystemStructureDescription {NAMESPACES} version="1.0" name="{scenario.name}">',
+             '  <ssd:System name="robot">', "    <ssd:Elements>"]
+    for instance, ports in connectors.items():
+        lines.append(f'      <ssd:Component name="{instance}" type="application/x-fmu-sharedlibrary" '
+                     f'source="resources/{instance}.fmu">')
+        lines.append("        <ssd:Connectors>")
+        lines += [f'          <ssd:Connector name="{port}" kind="{kind}"><ssc:Real/></ssd:Connector>'
+                  for port, kind in ports]
+        lines.append("        </ssd:Connectors>")
+        if instance in scenario.parameters:
+            lines.append(f'        <ssd:ParameterBindings><ssd:ParameterBinding source="{instance}.ssv"/>'
+                         "</ssd:ParameterBindings>")
+        lines.append("      </ssd:Component>")
+    lines += ["    </ssd:Elements>", "    <ssd:Connections>"]
+    lines += [f'      <ssd:Connection startElement="{se}" startConnector="{sv}" endElement="{ee}" '
+              f'endConnector="{ev}"/>' for (se, sv), (ee, ev) in wires]
+    lines += ["    </ssd:Connections>", "  </ssd:System>",
+              f'  <ssd:DefaultExperiment startTime="0.0" stopTime="{scenario.stop!r}">',
+              '    <ssd:Annotations><ssc:Annotation type="org.fsr-cosim.master">',
+              f'      <master:FixedStep xmlns:master="urn:fsr-cosim:master:1" stepSize="{scenario.step!r}" '
+              'algorithm="gauss-seidel"/>',
+              "    </ssc:Annotation></ssd:Annotations>", "  </ssd:DefaultExperiment>",
+              "</ssd:SystemStructureDescription>", ""]
+    return "\n".join(lines)
+
+
+def scenario_files(scenario: Scenario) -> dict[str, str]:
+    """{file name: text} of one scenario folder."""
+    files = {"SystemStructure.ssd": _system(scenario)}
+    for instance, values in scenario.parameters.items():
+        files[f"{instance}.ssv"] = _parameter_set(instance, values)
+    return files
+
+
+def write_all(root: Path = HERE) -> list[Path]:
+    written = []
+    for scenario in SCENARIOS:
+        folder = root / scenario.name
+        folder.mkdir(parents=True, exist_ok=True)
+        for stale in folder.glob("*.ssv"):
+            stale.unlink()
+        for name, text in scenario_files(scenario).items():
+            (folder / name).write_text(text)
+            written.append(folder / name)
+    return written
+
+
+if __name__ == "__main__":
+    for path in write_all(Path(sys.argv[1]) if len(sys.argv) > 1 else HERE):
+        print(path)
