@@ -59,18 +59,18 @@ FINAL_TRACKER = {"algorithm": 2, "case": 2, "eps_sat": 0.02, "tip_acceleration":
 FINAL_LQR = {"compensation": 2, "design_model": 1}
 
 SCENARIOS = [
-    Scenario("docking_case2", "the paper's final scheme, case 2 (Eq. 70)", step=1e-4,
+    Scenario("docking_case2", "the paper's final scheme, case 2 (Eq. 70)", step=1e-3,
              parameters={"tracker": FINAL_TRACKER, "lqr": FINAL_LQR}),
-    Scenario("docking_case1", "the paper's final scheme, case 1 (Eq. 69)", step=1e-4,
+    Scenario("docking_case1", "the paper's final scheme, case 1 (Eq. 69)", step=1e-3,
              parameters={"tracker": {**FINAL_TRACKER, "case": 1}, "lqr": FINAL_LQR}),
     Scenario("docking_paper_T", "docking_case2 at the paper's T = 1 ms", step=1e-3,
              parameters={"tracker": FINAL_TRACKER, "lqr": FINAL_LQR}),
     Scenario("bursting", "the original law of Sec. III on the rigid plant, T = 2 ms", step=2e-3,
              parameters={"tracker": {"algorithm": 1, "case": 1}, "lqr": {"enabled": 0},
                          "plant": {"rigid": 1}}),
-    Scenario("instability", "docking_case2 with the Eq. (50) compensation", step=1e-4,
+    Scenario("instability", "docking_case2 with the Eq. (50) compensation", step=1e-3,
              parameters={"tracker": FINAL_TRACKER, "lqr": {**FINAL_LQR, "compensation": 1}}),
-    Scenario("no_vibration_control", "docking_case2 with the LQR disabled", step=1e-4,
+    Scenario("no_vibration_control", "docking_case2 with the LQR disabled", step=1e-3,
              parameters={"tracker": FINAL_TRACKER, "lqr": {**FINAL_LQR, "enabled": 0}}),
 ]
 

@@ -9,6 +9,7 @@ doStep every output is zero.
 import numpy as np
 from pythonfmu import Fmi2Causality
 
+from fsr.filters import FirstOrderLowPass
 from fsr.fmi_support import ArraySlave
 from fsr.robot import N_RIGID, Robot, RobotParameters
 from fsr.tracking import PAPER_DTHETA, TrackerSettings, TrackingLaw, Measurement
@@ -51,6 +52,9 @@ class Tracker(ArraySlave):
         self.integer_parameter("tip_acceleration", DEFAULTS.tip_acceleration,
                                "1 = the J_u qdd_u term of Eq. (38) from the measured tip acceleration, "
                                "0 = dropped")
+        self.tip_acceleration_tau = self.real_scalar(
+            "tip_acceleration_tau", PARAMETER, "time constant of a first-order low-pass on the measured tip "
+            "acceleration [s] (0: none); see fsr.filters", start=0.0)
         defaults = RobotParameters()
         self.robot_parameters = {
             name: self.real_scalar(name, PARAMETER, f"design model {name} [{ROBOT_UNITS[name[0]]}], Eq. (65)",
@@ -82,10 +86,12 @@ class Tracker(ArraySlave):
             flexible_kinematics=self.flexible_kinematics, tip_acceleration=self.tip_acceleration,
             **{name: float(view[0]) for name, view in self.scalars.items()})
         self.law = TrackingLaw(robot, settings)
+        self.tip_filter = FirstOrderLowPass(float(self.tip_acceleration_tau[0]))
 
     def step(self, current_time, step_size):
         m = Measurement(*(v.copy() for v in (self.yt, self.ytd, self.ytdd, self.q, self.qd,
-                                              self.u_tip, self.u_tip_d, self.u_tip_dd)))
+                                              self.u_tip, self.u_tip_d)),
+                        self.tip_filter(self.u_tip_dd, step_size))
         command = self.law.step(current_time, m)
         values = (command.F, command.u_r, command.e, command.ed, [command.V], command.V_i)
         if not all(np.all(np.isfinite(v)) for v in values):

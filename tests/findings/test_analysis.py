@@ -1,0 +1,58 @@
+"""The explanations of the findings: the tip-acceleration loop and the filter that breaks it."""
+import numpy as np
+import pytest
+
+from fsr.analysis import tip_acceleration_loop_gain
+from fsr.filters import FirstOrderLowPass
+from fsr.plant import PlantModel
+from fsr.robot import Robot, paper_initial_state
+from fsr.target import Eq66Trajectory
+from fsr.tracking import Measurement, TrackerSettings, TrackingLaw
+from fsr.vibration import LqrSettings, VibrationController
+
+ROBOT = Robot()
+
+
+def _start_measurement():
+    q, qd = paper_initial_state()
+    qbar, qbar_d = ROBOT.qbar(q, qd)
+    qdd = PlantModel(ROBOT).acceleration(q, qd, np.zeros(16))
+    return q, qd, Measurement(*Eq66Trajectory()(0.0), q[:6], qd[:6], qbar[6:], qbar_d[6:],
+                              ROBOT.tip_deflections(qdd))
+
+
+def _loop_gain(tip_acceleration):
+    q, qd, m = _start_measurement()
+    return tip_acceleration_loop_gain(
+        ROBOT, lambda: TrackingLaw(ROBOT, TrackerSettings(case=2, tip_acceleration=tip_acceleration)),
+        lambda: VibrationController(ROBOT, LqrSettings()), 0.0, 1e-3, q, qd, m)
+
+
+def test_the_measured_tip_acceleration_closes_a_loop_with_gain_above_one():
+    """At Eq. (67), with the final scheme's LQR: rho(L) = 1.45 per sample, whatever T."""
+    q, qd, m = _start_measurement()
+    assert np.all(np.abs(m.u_tip_dd) > 1e4)  # xi(0) = 0.01 on every function
+    rho = np.abs(np.linalg.eigvals(_loop_gain(1))).max()
+    assert rho == pytest.approx(1.447, rel=0.01)
+
+
+def test_without_the_term_there_is_no_loop():
+    assert np.abs(_loop_gain(0)).max() < 1e-9
+
+
+def test_low_pass_from_rest_is_the_exact_discretisation():
+    tau, T = 0.05, 1e-3
+    low_pass = FirstOrderLowPass(tau)
+    outputs = [low_pass(np.ones(2), T)[0] for _ in range(200)]
+    exact = 1.0 - np.exp(-T * np.arange(1, 201) / tau)
+    assert np.allclose(outputs, exact, rtol=0, atol=1e-14)
+    assert np.array_equal(FirstOrderLowPass(0.0)(np.array([3.0, -1.0]), T), [3.0, -1.0])
+    with pytest.raises(ValueError, match="time constant"):
+        FirstOrderLowPass(-1.0)
+
+
+def test_the_filter_moves_the_loop_eigenvalues_inside_the_unit_circle():
+    """y(k) = (a I + (1 - a) L) y(k-1): stable for a = exp(-T/tau) with tau = 50 ms."""
+    L = _loop_gain(1)
+    a = np.exp(-1e-3 / 0.05)
+    assert np.abs(np.linalg.eigvals(a * np.eye(2) + (1 - a) * L)).max() < 1.0
