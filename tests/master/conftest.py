@@ -185,4 +185,4 @@ def kit():
     from types import SimpleNamespace
     return SimpleNamespace(Scenario=Scenario, zip_folder=zip_folder, read_results=read_results,
                            column=column, read_summary=read_summary, simulate=simulate,
-                           ssv_file=ssv_file)
+                           ssv_file=ssv_file, parameter_set=parameter_set)
