@@ -120,6 +120,26 @@ def _parser() -> argparse.ArgumentParser:
                                                    "pack ssp/<name>/ into build/ssp/<name>.ssp.")
     build_parser.add_argument("--repo", type=Path, default=Path.cwd(), help="repository root (default .)")
     build_parser.set_defaults(handler=_build)
+
+    map_parser = commands.add_parser(
+        "map", parents=[common], help="largest sampling period that docks, per variant",
+        description="Stability map: for each variant, the largest T at which the scenario still docks "
+                    "(bisection on a log scale; runs in parallel on Dask). See docs/stability.md.")
+    map_parser.add_argument("scenario", type=Path, help=".ssp archive or unpacked folder")
+    map_parser.add_argument("--variants", type=lambda text: text.split(","), metavar="NAMES",
+                            help="comma-separated variant names (default: all; see docs/stability.md)")
+    map_parser.add_argument("--t-min", type=float, default=1e-4, help="bracket's small end (s), default 1e-4")
+    map_parser.add_argument("--t-max", type=float, default=1e-2, help="bracket's large end (s), default 1e-2")
+    map_parser.add_argument("--grid", type=int, default=2, metavar="N",
+                            help="log-spaced probes on the bracket before bisecting (default 2: its ends)")
+    map_parser.add_argument("--tolerance", type=float, default=0.05,
+                            help="relative width at which bisection stops (default 0.05)")
+    map_parser.add_argument("--stop", type=float, default=2.0, help="stop time of each run (s), default 2")
+    map_parser.add_argument("--workers", type=_positive_int, help="local worker processes (default: cores)")
+    map_parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a running Dask scheduler")
+    map_parser.add_argument("--out", type=Path, help="output folder (default results/map_<scenario>)")
+    map_parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    map_parser.set_defaults(handler=_map)
     return parser
 
 
@@ -217,6 +237,24 @@ def _info(arguments: argparse.Namespace) -> int:
     step = description.step
     print(f"experiment: start {description.start_time!r} s, stop {description.stop_time!r} s, "
           f"step {step.step_size if step else None!r} s, algorithm {step.algorithm if step else None}")
+    return EXIT_OK
+
+
+def _map(arguments: argparse.Namespace) -> int:
+    from .stability import DEFAULT_VARIANTS, variants_named
+    from .stability_map import MAP_CSV, MapSettings, make_map
+    variants = variants_named(arguments.variants) if arguments.variants else DEFAULT_VARIANTS
+    settings = MapSettings(t_min=arguments.t_min, t_max=arguments.t_max, tolerance=arguments.tolerance,
+                           grid_points=arguments.grid, stop_time=arguments.stop)
+    out = arguments.out or Path("results") / f"map_{arguments.scenario.stem}"
+    lines = make_map(arguments.scenario, variants, settings, out, arguments.workers, arguments.scheduler,
+                     progress=not arguments.quiet)
+    for line in lines:
+        bracket = line.bracket
+        print(f"{line.variant.name}: docks up to T={bracket.largest_docking!r} s, fails from "
+              f"T={bracket.smallest_failing!r} s ({bracket.failing_outcome}); {len(bracket.probes)} runs"
+              + (f"; NOT MONOTONIC: docks at {[p.period for p in bracket.violations]}" if bracket.violations else ""))
+    print(f"-> {out / MAP_CSV}")
     return EXIT_OK
 
 

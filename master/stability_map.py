@@ -1,0 +1,223 @@
+"""The stability map on Dask: every probe of every variant's bisection (master.stability) is
+one `master run` on a worker process, and each variant's next probe is submitted as soon as
+its last one returned, so the variants' searches run concurrently.
+
+Workers: a LocalCluster of `workers` processes (one thread each, BLAS on one thread) unless
+the address of a running scheduler is given; there the workers need this project installed
+and the scenario at the same path (the run results come back to the client, which writes
+them). Each run loads its FMUs in the worker's own process (pythonfmu FMUs cannot be
+unloaded; nothing FMU-related crosses a process boundary).
+
+Output folder: stability_map.json, stability_map.csv, stability_map.png and runs/<variant>/
+T_<T>/ with each run's summary.json and probe.json (the verdict); the runs' CSVs (only the
+tracking error is recorded) are dropped.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import os
+import sys
+import tempfile
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from .stability import Bisection, Bracket, StabilityError, Variant, describe, tracking_of_run
+
+MAP_JSON, MAP_CSV, MAP_PNG = "stability_map.json", "stability_map.csv", "stability_map.png"
+SINGLE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+CSV_FIELDS = ("variant", "description", "overrides", "algorithm", "largest_docking_T_s",
+              "smallest_failing_T_s", "failing_run", "runs", "violations")
+
+
+@dataclass(frozen=True)
+class MapSettings:
+    """The search of every variant: bracket ends t_min < t_max (s), relative tolerance,
+    grid points on the bracket (2: the ends) and the runs' stop time (s)."""
+
+    t_min: float
+    t_max: float
+    tolerance: float
+    grid_points: int
+    stop_time: float
+
+
+@dataclass(frozen=True)
+class ProbeRequest:
+    """One run: `scenario` path, period T (s), stop time (s) and the variant's choices."""
+
+    scenario: str
+    period: float
+    stop_time: float
+    overrides: tuple[str, ...]
+    algorithm: str | None
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """What a run did: master's exit code, whether it docked, a one-line outcome, its
+    summary.json (None if none was written) and what it printed on stderr."""
+
+    exit_code: int
+    docks: bool
+    outcome: str
+    summary: dict | None
+    stderr: str
+
+
+def run_probe(request: ProbeRequest) -> ProbeResult:
+    """Run `master run` in this (worker) process into a temporary folder, recording only the
+    tracking error, and judge docking. Exit code 2 (bad input) is returned, not judged."""
+    from .cli import main
+    with tempfile.TemporaryDirectory(prefix="master-map-") as folder:
+        out = Path(folder)
+        argv = ["run", request.scenario, "--step", repr(request.period), "--stop", repr(request.stop_time),
+                "--out", str(out), "--output", "tracker.e", "--quiet"]
+        argv += [item for text in request.overrides for item in ("--set", text)]
+        argv += ["--algorithm", request.algorithm] if request.algorithm else []
+        stdout, stderr = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            code = main(argv)
+        summary_path = out / "summary.json"
+        summary = json.loads(summary_path.read_text(encoding="utf-8")) if summary_path.is_file() else None
+        if summary is None:
+            return ProbeResult(code, False, f"failed (exit code {code})", None, stderr.getvalue())
+        tracking = tracking_of_run(out / "results.csv", summary["status"] == "completed")
+        return ProbeResult(code, tracking.docked, describe(summary["status"], summary["time"], tracking),
+                           summary, stderr.getvalue())
+
+
+@dataclass(frozen=True)
+class VariantMap:
+    """One variant's line of the map."""
+
+    variant: Variant
+    bracket: Bracket
+
+    def as_dict(self) -> dict:
+        """The JSON form: the variant, the bracket (s), the failing run, every probe."""
+        bracket = self.bracket
+        variant = self.variant
+        return {"variant": variant.name, "description": variant.description,
+                "overrides": list(variant.overrides), "algorithm": variant.algorithm,
+                "largest_docking_T_s": bracket.largest_docking,
+                "smallest_failing_T_s": bracket.smallest_failing, "failing_run": bracket.failing_outcome,
+                "runs": len(bracket.probes), "violations": [asdict(p) for p in bracket.violations],
+                "probes": [asdict(p) for p in bracket.probes]}
+
+
+def make_map(scenario: Path, variants: Sequence[Variant], settings: MapSettings, out: Path,
+             workers: int | None = None, scheduler: str | None = None,
+             progress: bool = True) -> list[VariantMap]:
+    """The map of `scenario` for `variants`, written into `out` (see the module docstring).
+    On a LocalCluster of `workers` processes (default: the machine's cores) unless
+    `scheduler` (tcp://HOST:PORT) is given."""
+    searches = {v.name: Bisection(settings.t_min, settings.t_max, settings.tolerance, settings.grid_points)
+                for v in variants}
+    out.mkdir(parents=True, exist_ok=True)
+    with _client(workers, scheduler) as client:
+        _search(client, scenario.resolve(), variants, searches, settings.stop_time, out, progress)
+    lines = [VariantMap(v, searches[v.name].result()) for v in variants]
+    write_map(lines, scenario, settings, out)
+    return lines
+
+
+@contextlib.contextmanager
+def _client(workers: int | None, scheduler: str | None):
+    from distributed import Client, LocalCluster
+    if scheduler:
+        with Client(scheduler, set_as_default=False) as client:
+            yield client
+        return
+    with LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                      dashboard_address=":0", env=SINGLE_THREAD_ENV) as cluster, \
+            Client(cluster, set_as_default=False) as client:
+        yield client
+
+
+def _search(client, scenario: Path, variants: Sequence[Variant], searches: dict[str, Bisection],
+            stop_time: float, out: Path, progress: bool) -> None:
+    from distributed import as_completed
+    from tqdm import tqdm
+    by_name = {v.name: v for v in variants}
+    pending = as_completed(loop=client.loop)
+    running = {}
+
+    def submit(variant: Variant) -> None:
+        for period in searches[variant.name].take():
+            request = ProbeRequest(str(scenario), period, stop_time, variant.overrides, variant.algorithm)
+            future = client.submit(run_probe, request, pure=False, key=f"probe-{variant.name}-{period!r}")
+            running[future.key] = (variant.name, period)
+            pending.add(future)
+
+    for variant in variants:
+        submit(variant)
+    total = sum(search.expected_runs() for search in searches.values())
+    with tqdm(total=total, unit="run", desc="stability map", disable=not progress, file=sys.stderr) as bar:
+        for future in pending:
+            name, period = running.pop(future.key)
+            result: ProbeResult = future.result()
+            if result.exit_code == 2:
+                raise StabilityError(f"variant {name} at T={period!r} s: {result.stderr.strip()}")
+            _write_run(out / "runs" / name / f"T_{period!r}", result)
+            searches[name].record(period, result.docks, result.outcome)
+            bar.update()
+            bar.set_postfix_str(f"{name} T={period:.4g} s: {result.outcome}", refresh=False)
+            if not searches[name].done:
+                submit(by_name[name])
+            if bar.n >= bar.total and pending.count():
+                bar.total = bar.n + pending.count()
+
+
+def _write_run(folder: Path, result: ProbeResult) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    verdict = {"exit_code": result.exit_code, "docks": result.docks, "outcome": result.outcome,
+               "stderr": result.stderr}
+    (folder / "probe.json").write_text(json.dumps(verdict, indent=2) + "\n", encoding="utf-8")
+    if result.summary is not None:
+        (folder / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n", encoding="utf-8")
+
+
+def write_map(lines: Sequence[VariantMap], scenario: Path, settings: MapSettings, out: Path) -> None:
+    """stability_map.json (settings and every line with its probes), stability_map.csv (one
+    row per variant) and stability_map.png (largest docking T per variant, log scale)."""
+    document = {"scenario": scenario.name, "settings": asdict(settings),
+                "docking": "completed, and |e[1..2]| < 1e-3 m and |e[3]| < 1e-3 rad at every row "
+                           "from some t <= 1 s to the end",
+                "variants": [line.as_dict() for line in lines]}
+    (out / MAP_JSON).write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+    with open(out / MAP_CSV, "w", newline="", encoding="utf-8") as file:
+        writer = csv.DictWriter(file, CSV_FIELDS)
+        writer.writeheader()
+        for line in lines:
+            row = line.as_dict()
+            writer.writerow({**{key: row[key] for key in CSV_FIELDS},
+                             "overrides": " ".join(line.variant.overrides),
+                             "violations": " ".join(repr(p["period"]) for p in row["violations"])})
+    _plot(lines, scenario.name, settings, out / MAP_PNG)
+
+
+def _plot(lines: Sequence[VariantMap], title: str, settings: MapSettings, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    figure = Figure(figsize=(8, 4.5), layout="constrained")
+    axes = figure.add_subplot()
+    axes.set_yscale("log")
+    names = [line.variant.name for line in lines]
+    docking = [line.bracket.largest_docking or settings.t_min for line in lines]
+    failing = [line.bracket.smallest_failing or settings.t_max for line in lines]
+    colors = ["tab:blue" if line.bracket.largest_docking else "tab:gray" for line in lines]
+    axes.bar(names, docking, color=colors, label="largest T that docks")
+    axes.scatter(names, failing, marker="v", color="tab:red", zorder=3, label="smallest T that fails")
+    axes.axhline(1e-3, color="black", linestyle=":", linewidth=1, label="paper's T = 1 ms")
+    axes.set_ylim(settings.t_min / 1.5, settings.t_max * 1.5)
+    axes.set_ylabel("sampling period T (s)")
+    axes.set_title(f"{title}: stability map (stop {settings.stop_time:g} s, tolerance "
+                   f"{settings.tolerance:.0%}; gray: nothing docks down to t_min)")
+    axes.tick_params(axis="x", labelrotation=20)
+    axes.legend(fontsize="small")
+    figure.savefig(path, dpi=110)

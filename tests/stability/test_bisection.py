@@ -1,0 +1,139 @@
+"""The stability map's plain logic: bisection on a synthetic predicate with a known
+threshold, the docking verdict on hand-made rows, the variants."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from master.cli import parse_override
+from master.stability import (DEFAULT_VARIANTS, Bisection, StabilityError, Tracking, describe,
+                              log_grid, settle, variants_named)
+
+
+def search(predicate, t_min=1e-4, t_max=1e-2, tolerance=0.05, grid_points=2) -> Bisection:
+    """Run a Bisection to the end on `predicate(T) -> bool`, probes handed out one batch at a time."""
+    bisection = Bisection(t_min, t_max, tolerance, grid_points)
+    while not bisection.done:
+        batch = bisection.take()
+        assert batch, "a search that is not done must ask for a period"
+        for period in batch:
+            bisection.record(period, predicate(period), "docks" if predicate(period) else "fails")
+    return bisection
+
+
+@pytest.mark.parametrize("threshold", [1.05e-4, 3.3e-4, 1e-3, 2.345e-3, 9.9e-3])
+@pytest.mark.parametrize("tolerance", [0.01, 0.05, 0.3])
+def test_bracket_holds_the_threshold_within_the_tolerance(threshold, tolerance):
+    bisection = search(lambda period: period <= threshold, tolerance=tolerance)
+    result = bisection.result()
+    lo, hi = result.largest_docking, result.smallest_failing
+    assert lo <= threshold < hi
+    assert hi / lo <= 1 + tolerance
+    # not refined past need: the step before was wider than the tolerance
+    assert hi / lo > math.sqrt(1 + tolerance) * (1 - 1e-3)
+    assert len(result.probes) <= bisection.expected_runs()
+    assert result.violations == ()
+    assert result.failing_outcome == "fails"
+
+
+def test_probes_are_log_midpoints_of_the_bracket():
+    result = search(lambda period: period <= 2e-3).result()
+    periods = [p.period for p in result.probes]
+    assert periods[:2] == [1e-4, 1e-2]
+    assert periods[2] == pytest.approx(1e-3, rel=1e-3)  # sqrt(1e-4 * 1e-2)
+    assert periods[3] == pytest.approx(math.sqrt(1e-3 * 1e-2), rel=1e-3)
+
+
+def test_everything_docks_or_nothing_docks_ends_after_the_bracket():
+    docks = search(lambda period: True).result()
+    assert (docks.largest_docking, docks.smallest_failing, len(docks.probes)) == (1e-2, None, 2)
+    fails = search(lambda period: False).result()
+    assert (fails.largest_docking, fails.smallest_failing, len(fails.probes)) == (None, 1e-4, 2)
+
+
+def test_a_grid_reports_a_docking_period_above_a_failing_one():
+    # docks below 5e-4 and again in a window around 3e-3: not monotonic
+    predicate = lambda period: period < 5e-4 or 2e-3 < period < 4e-3  # noqa: E731
+    bisection = search(predicate, grid_points=5)
+    result = bisection.result()
+    grid = log_grid(1e-4, 1e-2, 5)
+    assert grid[3] == pytest.approx(3.162e-3)
+    assert [p.period for p in result.violations] == [grid[3]]
+    assert result.largest_docking < 5e-4 <= result.smallest_failing < grid[2]
+    assert result.smallest_failing / result.largest_docking <= 1.05
+
+
+def test_the_ends_contradicting_each_other_are_a_violation():
+    result = search(lambda period: period > 5e-3).result()
+    assert result.largest_docking is None and result.smallest_failing == 1e-4
+    assert [p.period for p in result.violations] == [1e-2]
+
+
+def test_bad_brackets_tolerances_and_unasked_periods_are_refused():
+    for t_min, t_max in [(1e-2, 1e-4), (0.0, 1e-2), (1e-3, 1e-3), (1e-3, math.inf)]:
+        with pytest.raises(StabilityError):
+            Bisection(t_min, t_max)
+    with pytest.raises(StabilityError):
+        Bisection(1e-4, 1e-2, tolerance=0.0)
+    with pytest.raises(StabilityError):
+        Bisection(1e-4, 1e-2, grid_points=1)
+    bisection = Bisection(1e-4, 1e-2)
+    bisection.take()
+    with pytest.raises(StabilityError):
+        bisection.record(5e-3, True, "docks")
+
+
+# ---------------------------------------------------------------------- docking verdict
+def rows(errors_at):
+    """Rows every 0.1 s to 2 s with the errors errors_at(t) -> (ex, ey, eth)."""
+    times = [round(0.1 * k, 10) for k in range(21)]
+    return times, [errors_at(t) for t in times]
+
+
+def test_settles_before_the_deadline_and_stays_docked():
+    times, errors = rows(lambda t: (0.1, 0.1, 0.0) if t < 0.55 else (6e-4, 6e-4, 5e-4))
+    tracking = settle(times, errors, completed=True)
+    assert tracking.docked and tracking.settling_time == 0.6
+    assert tracking.final_error == pytest.approx((math.hypot(6e-4, 6e-4), 5e-4))
+    # the position norm counts, not each component: 8e-4 and 8e-4 is 1.13e-3 m
+    times, errors = rows(lambda t: (0.1, 0.0, 0.0) if t < 0.55 else (8e-4, 8e-4, 0.0))
+    assert not settle(times, errors, completed=True).docked
+
+
+@pytest.mark.parametrize("late", [(2e-3, 0.0, 0.0), (0.0, 0.0, -2e-3), (math.nan, 0.0, 0.0)])
+def test_an_error_above_tolerance_after_the_deadline_is_not_docked(late):
+    times, errors = rows(lambda t: late if 1.45 < t < 1.55 else (0.0, 0.0, 0.0))
+    tracking = settle(times, errors, completed=True)
+    assert not tracking.docked and tracking.settling_time == 1.6
+
+
+def test_settling_after_the_deadline_or_an_incomplete_run_is_not_docked():
+    times, errors = rows(lambda t: (0.1, 0.0, 0.0) if t < 1.05 else (0.0, 0.0, 0.0))
+    assert settle(times, errors, completed=True) == Tracking(False, 1.1, (0.0, 0.0))
+    times, errors = rows(lambda t: (0.0, 0.0, 0.0))
+    assert settle(times, errors, completed=True).docked
+    assert not settle(times, errors, completed=False).docked
+
+
+def test_outcome_texts_name_what_the_run_did():
+    assert describe("completed", 2.0, Tracking(True, 0.5, (0.0, 0.0))).startswith("docked")
+    assert "after the 1 s deadline" in describe("completed", 2.0, Tracking(False, 1.2, (0.0, 0.0)))
+    assert "final error 0.1 m" in describe("completed", 2.0, Tracking(False, None, (0.1, 0.0)))
+    assert describe("stopped by observer", 0.25, None) == "diverged at t=0.25 s"
+    assert describe("stopped by FMU", 0.125, None) == "stopped by FMU at t=0.125 s"
+
+
+# ---------------------------------------------------------------------- variants
+def test_default_variants_change_one_choice_each_through_set_texts():
+    names = [v.name for v in DEFAULT_VARIANTS]
+    assert names == ["base", "original_law", "tip_acceleration", "compensation_eq50",
+                     "design_model_Me", "jacobi"]
+    for variant in DEFAULT_VARIANTS:
+        for text in variant.overrides:
+            parse_override(text)  # raises on a malformed --set
+    assert variants_named(["jacobi", "base"]) == (DEFAULT_VARIANTS[5], DEFAULT_VARIANTS[0])
+    with pytest.raises(StabilityError, match="unknown"):
+        variants_named(["base", "nope"])
+    with pytest.raises(StabilityError, match="twice"):
+        variants_named(["base", "base"])
