@@ -21,6 +21,7 @@ from . import __version__
 from .algorithms import ALGORITHMS
 from .engine import COMPLETED, FMU_LOGGER, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, Outcome, run
 from .errors import MasterError, SspError, Problem
+from .metrics import metric_observers
 from .observers import CsvWriter, PlotWriter, Progress, SummaryWriter
 from .plan import Override, RunOptions, RunPlan, prepare, read_scenario
 
@@ -188,7 +189,7 @@ def _run(arguments: argparse.Namespace) -> int:
 def _run_with_outputs(plan: RunPlan, out: Path, arguments: argparse.Namespace) -> Outcome:
     out.mkdir(parents=True, exist_ok=True)
     csv = CsvWriter(out / RESULTS_FILE, arguments.output, arguments.every)
-    observers = [csv, Progress(quiet=arguments.quiet)]
+    observers = [csv, Progress(quiet=arguments.quiet), *metric_observers()]
     if arguments.plot:
         observers.append(PlotWriter(out, arguments.plot, arguments.every))
     observers.append(SummaryWriter(out / SUMMARY_FILE, observers))

@@ -16,9 +16,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from .robot import N_RIGID, Robot
-from .tracking import Measurement, TrackingLaw
-from .vibration import VibrationController
+from .plant import PlantModel
+from .robot import N_RIGID, Robot, paper_initial_state
+from .target import Eq66Trajectory
+from .tracking import Measurement, TrackerSettings, TrackingLaw
+from .vibration import LqrSettings, VibrationController
 
 
 def closed_loop_tip_acceleration(robot: Robot, law: TrackingLaw, lqr: VibrationController,
@@ -50,3 +52,19 @@ def tip_acceleration_loop_gain(robot: Robot, make_law, make_lqr, t: float, T: fl
                                              replace(m, u_tip_dd=m.u_tip_dd - offset))
         columns.append((plus - minus) / (2.0 * step))
     return np.stack(columns, axis=-1)
+
+
+def start_loop_gain(xi0: float = 0.01, T: float = 1e-3, case: int = 2):
+    """(L (2, 2), measured tip acceleration (2,) [m/s^2]) at the Eq. (67) configuration with
+    xi(0) = xi0 on every function, for the final scheme (modified tracker with the J_u qddot_u
+    term, LQR on Eq. 64 with the Eq. 59 compensation), the Eq. (66) target and period T [s]."""
+    robot = Robot()
+    q, qd = paper_initial_state()
+    q[N_RIGID:] = xi0
+    qbar, qbar_d = robot.qbar(q, qd)
+    tip_acc = robot.tip_deflections(PlantModel(robot).acceleration(q, qd, np.zeros(q.shape)))
+    m = Measurement(*Eq66Trajectory()(0.0), q[:N_RIGID], qd[:N_RIGID], qbar[N_RIGID:], qbar_d[N_RIGID:], tip_acc)
+    gain = tip_acceleration_loop_gain(
+        robot, lambda: TrackingLaw(robot, TrackerSettings(case=case, tip_acceleration=1)),
+        lambda: VibrationController(robot, LqrSettings()), 0.0, T, q, qd, m)
+    return gain, tip_acc

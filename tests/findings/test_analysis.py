@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fsr.analysis import tip_acceleration_loop_gain
+from fsr.analysis import start_loop_gain, tip_acceleration_loop_gain
 from fsr.filters import FirstOrderLowPass
 from fsr.plant import PlantModel
 from fsr.robot import Robot, paper_initial_state
@@ -13,16 +13,11 @@ from fsr.vibration import LqrSettings, VibrationController
 ROBOT = Robot()
 
 
-def _start_measurement():
+def _loop_gain(tip_acceleration):
     q, qd = paper_initial_state()
     qbar, qbar_d = ROBOT.qbar(q, qd)
     qdd = PlantModel(ROBOT).acceleration(q, qd, np.zeros(16))
-    return q, qd, Measurement(*Eq66Trajectory()(0.0), q[:6], qd[:6], qbar[6:], qbar_d[6:],
-                              ROBOT.tip_deflections(qdd))
-
-
-def _loop_gain(tip_acceleration):
-    q, qd, m = _start_measurement()
+    m = Measurement(*Eq66Trajectory()(0.0), q[:6], qd[:6], qbar[6:], qbar_d[6:], ROBOT.tip_deflections(qdd))
     return tip_acceleration_loop_gain(
         ROBOT, lambda: TrackingLaw(ROBOT, TrackerSettings(case=2, tip_acceleration=tip_acceleration)),
         lambda: VibrationController(ROBOT, LqrSettings()), 0.0, 1e-3, q, qd, m)
@@ -30,10 +25,17 @@ def _loop_gain(tip_acceleration):
 
 def test_the_measured_tip_acceleration_closes_a_loop_with_gain_above_one():
     """At Eq. (67), with the final scheme's LQR: rho(L) = 1.45 per sample, whatever T."""
-    q, qd, m = _start_measurement()
-    assert np.all(np.abs(m.u_tip_dd) > 1e4)  # xi(0) = 0.01 on every function
-    rho = np.abs(np.linalg.eigvals(_loop_gain(1))).max()
-    assert rho == pytest.approx(1.447, rel=0.01)
+    gain, tip_acc = start_loop_gain(0.01)
+    assert np.all(np.abs(tip_acc) > 1e4)  # xi(0) = 0.01 on every function
+    assert np.abs(np.linalg.eigvals(gain)).max() == pytest.approx(1.447, rel=0.01)
+    assert np.allclose(gain, _loop_gain(1))
+
+
+def test_the_loop_gain_grows_with_the_initial_deflection():
+    """The Eq. (59) compensation cancels the joint torques' direct path; what is left runs
+    through the LQR's design model and its state feedback, so rho(L) is proportional to xi(0)."""
+    rho = [np.abs(np.linalg.eigvals(start_loop_gain(xi0)[0])).max() for xi0 in (0.0, 0.005, 0.01)]
+    assert rho[0] < 1e-6 and rho[2] == pytest.approx(2 * rho[1], rel=0.02)
 
 
 def test_without_the_term_there_is_no_loop():

@@ -1,0 +1,187 @@
+"""Run the scenarios and studies of the findings and write docs/findings.md from their
+summary.json files (no number in the document is typed by hand).
+
+    .venv/bin/python docs/make_findings.py [--jobs N] [--out results/findings] [--skip-runs]
+
+Every run is a `master run` subprocess (a pythonfmu FMU cannot be unloaded, so runs do not
+share a process); --skip-runs rewrites the document from the summaries already there.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+XI0_ZERO = tuple(f"plant.q0[{i}]=0" for i in range(7, 17))
+
+
+@dataclass(frozen=True)
+class Run:
+    """One `master run`: a scenario, its stop time, --set overrides and other options."""
+
+    name: str
+    scenario: str
+    what: str
+    stop: float | None = None
+    sets: tuple[str, ...] = ()
+    options: tuple[str, ...] = ()
+    plots: tuple[str, ...] = field(default=())
+
+    def command(self, out: Path) -> list[str]:
+        args = [str(REPO / ".venv/bin/master"), "run", str(REPO / "build/ssp" / f"{self.scenario}.ssp"),
+                "--out", str(out / self.name), "--quiet", *self.options]
+        if self.stop is not None:
+            args += ["--stop", repr(self.stop)]
+        for assignment in self.sets:
+            args += ["--set", assignment]
+        for pattern in self.plots:
+            args += ["--plot", pattern]
+        return args
+
+
+SCENARIO_RUNS = [
+    Run("docking_case1", "docking_case1", "final scheme, case 1, T = 1 ms",
+        plots=("tracker.e", "plant.u_tip", "tracker.F[1]", "tracker.F[3]", "tracker.F[6]")),
+    Run("docking_case2", "docking_case2", "final scheme, case 2, T = 1 ms",
+        plots=("tracker.e", "plant.u_tip", "tracker.F[1]", "tracker.F[3]", "tracker.F[6]",
+               "lqr.Q_er[8]", "lqr.Q_ee[8]", "plant.q[3]", "plant.q[4]", "plant.q[5]")),
+    Run("docking_paper_T", "docking_paper_T", "docking_case2 at the paper's T = 1 ms"),
+    Run("bursting", "bursting", "original law, rigid plant, T = 2 ms", plots=("tracker.F[1]",)),
+    Run("bursting_1ms", "bursting", "original law, rigid plant, T = 1 ms", options=("--step", "1e-3")),
+    Run("bursting_fine", "bursting", "original law, rigid plant, T = 0.1 ms", options=("--step", "1e-4"),
+        plots=("tracker.F[1]",)),
+    Run("bursting_modified", "bursting", "modified law, eps_sat = 0.04 = delta_i T, rigid plant, T = 2 ms",
+        sets=("tracker.algorithm=2", "tracker.eps_sat=0.04")),
+    Run("bursting_modified_narrow", "bursting", "modified law, eps_sat = 0.02, rigid plant, T = 2 ms",
+        sets=("tracker.algorithm=2",)),
+    Run("instability", "instability", "Eq. (50) compensation, T = 1 ms"),
+    Run("instability_fine", "instability", "Eq. (50) compensation, T = 0.1 ms", options=("--step", "1e-4"),
+        stop=0.5),
+    Run("no_vibration_control", "no_vibration_control", "LQR disabled, T = 1 ms"),
+]
+
+STUDY_RUNS = [
+    Run("tip_acceleration", "docking_paper_T", "J_u qdd_u term on (Eq. 38), T = 1 ms", stop=2.0,
+        sets=("tracker.tip_acceleration=1",)),
+    Run("tip_acceleration_xi0", "docking_paper_T", "term on, xi(0) = 0", stop=2.0,
+        sets=("tracker.tip_acceleration=1", *XI0_ZERO)),
+    Run("tip_acceleration_tau1ms", "docking_paper_T", "term on, low-pass tau = 1 ms", stop=2.0,
+        sets=("tracker.tip_acceleration=1", "tracker.tip_acceleration_tau=0.001")),
+    Run("tip_acceleration_tau5ms", "docking_paper_T", "term on, low-pass tau = 5 ms", stop=2.0,
+        sets=("tracker.tip_acceleration=1", "tracker.tip_acceleration_tau=0.005")),
+    Run("tip_acceleration_tau50ms", "docking_paper_T", "term on, low-pass tau = 50 ms", stop=2.0,
+        sets=("tracker.tip_acceleration=1", "tracker.tip_acceleration_tau=0.05")),
+    Run("jacobi", "docking_paper_T", "Jacobi coupling (one sample of delay), T = 1 ms", stop=2.0,
+        options=("--algorithm", "jacobi")),
+    Run("design_M_e", "docking_paper_T", "LQR designed on M_e (Eq. 51), T = 1 ms", stop=2.0,
+        sets=("lqr.design_model=0",)),
+    Run("design_full_star", "docking_paper_T", "LQR on M_e*, C_e*, K_e* (Eqs. 62-63), T = 1 ms", stop=2.0,
+        sets=("lqr.design_model=2",)),
+]
+
+
+def execute(run: Run, out: Path) -> None:
+    result = subprocess.run(run.command(out), capture_output=True, text=True)
+    (out / f"{run.name}.log").write_text(result.stdout + result.stderr)
+
+
+def summary(out: Path, run: Run) -> dict:
+    path = out / run.name / "summary.json"
+    return json.loads(path.read_text()) if path.is_file() else {"status": "missing"}
+
+
+def _number(value, digits=3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, float)):
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def outcome(s: dict) -> str:
+    """How the run ended, in words: completed, or what stopped it and when."""
+    if s.get("status") == "completed":
+        return f"completed ({_number(s.get('time'))} s)"
+    divergence = s.get("metrics", {}).get("divergence", {})
+    if divergence.get("detected"):
+        return f"diverged at {_number(divergence.get('time'))} s: {divergence.get('reason')}"
+    return f"{s.get('status')} at {_number(s.get('time'))} s: {s.get('message', '')}"
+
+
+def row(run: Run, s: dict) -> list[str]:
+    m = s.get("metrics", {})
+    tracking, tips, bursts = m.get("tracking", {}), m.get("tips", {}), m.get("bursts", {})
+    at_1s, final = tracking.get("error_at_1s", {}), tracking.get("error_final", {})
+    return [f"`{run.name}`", run.what, outcome(s), _number(tracking.get("docked")),
+            _number(tracking.get("settling_time")),
+            f"{_number(at_1s.get('position'))} / {_number(at_1s.get('orientation'))}",
+            f"{_number(final.get('position'))} / {_number(final.get('orientation'))}",
+            " / ".join(_number(v) for v in tips.get("peak", [])) or "-",
+            " / ".join(_number(v) for v in tips.get("final", [])) or "-",
+            _number(bursts.get("total")), _number(s.get("wall_time_s"))]
+
+
+HEADER = ["run", "what", "outcome", "docked", "settling [s]", "error at 1 s [m / rad]",
+          "final error [m / rad]", "tip peak [m]", "tip final [m]", "burst windows", "wall [s]"]
+
+
+def table(runs: list[Run], out: Path) -> str:
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += ["| " + " | ".join(row(run, summary(out, run))) + " |" for run in runs]
+    return "\n".join(lines)
+
+
+def loop_gain_table() -> str:
+    """rho of the tip-acceleration loop at Eq. (67) against the initial deflection."""
+    from fsr.analysis import start_loop_gain
+    lines = ["| xi(0) on every function | measured tip acceleration [m/s^2] | rho(L) per sample |",
+             "|---|---|---|"]
+    for xi0 in (0.0, 0.0025, 0.005, 0.01):
+        gain, tip_acc = start_loop_gain(xi0)
+        rho = float(np.abs(np.linalg.eigvals(gain)).max())
+        lines.append(f"| {xi0} | {tip_acc[0]:.3g}, {tip_acc[1]:.3g} | {rho:.3g} |")
+    return "\n".join(lines)
+
+
+def map_table(out: Path) -> str:
+    """The stability map written by `master map` into out/map (stability_map.json)."""
+    path = out / "map" / "stability_map.json"
+    if not path.is_file():
+        return "(not run: `master map build/ssp/docking_case2.ssp --out results/findings/map`)"
+    return "See results/findings/map/stability_map.json:\n\n```\n" + path.read_text() + "\n```"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=REPO / "results" / "findings")
+    parser.add_argument("--skip-runs", action="store_true")
+    arguments = parser.parse_args(argv)
+    out = arguments.out
+    out.mkdir(parents=True, exist_ok=True)
+    runs = SCENARIO_RUNS + STUDY_RUNS
+    if not arguments.skip_runs:
+        with ThreadPoolExecutor(arguments.jobs) as pool:
+            for done, _ in enumerate(pool.map(lambda r: execute(r, out), runs), start=1):
+                print(f"{done}/{len(runs)} runs done", file=sys.stderr)
+    template = (REPO / "docs" / "findings.template.md").read_text()
+    text = (template.replace("{{SCENARIOS}}", table(SCENARIO_RUNS, out))
+            .replace("{{STUDIES}}", table(STUDY_RUNS, out))
+            .replace("{{LOOP_GAIN}}", loop_gain_table())
+            .replace("{{MAP}}", map_table(out)))
+    (REPO / "docs" / "findings.md").write_text(text)
+    print(REPO / "docs" / "findings.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
