@@ -215,7 +215,8 @@ class PlotWriter(Observer):
 
 class SummaryWriter(Observer):
     """Writes summary.json at the end: the outcome, the experiment, and the metrics of the
-    given observers under "metrics" (by observer name). Written atomically."""
+    given observers under "metrics" (by observer name; an observer with nothing to report
+    is left out). Written atomically."""
 
     name = "summary"
 
@@ -236,7 +237,8 @@ class SummaryWriter(Observer):
             "step_size": self._experiment.step_size,
             "algorithm": self._experiment.algorithm,
             "planned_steps": self._experiment.steps,
-            "metrics": {source.name: source.metrics() for source in self.sources},
+            "metrics": {source.name: measured for source in self.sources
+                        if (measured := source.metrics())},
         }
         self.path.parent.mkdir(parents=True, exist_ok=True)
         temporary = self.path.with_suffix(".json.tmp")
