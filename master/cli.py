@@ -116,6 +116,17 @@ def _parser() -> argparse.ArgumentParser:
     info_parser.add_argument("scenario", type=Path, help=".ssp archive or unpacked folder")
     info_parser.set_defaults(handler=_info)
 
+    report_parser = commands.add_parser("report", parents=[common], help="draw the paper's figures",
+                                        description="Figures like the paper's Figs. 3-9 (PNG) from "
+                                                    "the folders of `master run` (docs/figures.md).")
+    report_parser.add_argument("runs", type=Path, nargs="*", metavar="RUN_DIR",
+                               help="folders with results.csv and summary.json")
+    report_parser.add_argument("--bursting", type=Path, nargs=2, metavar=("DISCRETE_DIR", "FINE_DIR"),
+                               help="Fig. 3: Fx of a discrete run over a fine-step run")
+    report_parser.add_argument("--out", type=Path, default=Path("results") / "figures",
+                               help="output folder (default results/figures)")
+    report_parser.set_defaults(handler=_report)
+
     build_parser = commands.add_parser("build", parents=[common], help="build FMUs and pack scenarios",
                                        description="Build fmus/<name>/ into build/fmus/<name>.fmu, then "
                                                    "pack ssp/<name>/ into build/ssp/<name>.ssp.")
@@ -256,6 +267,17 @@ def _map(arguments: argparse.Namespace) -> int:
               f"T={bracket.smallest_failing!r} s ({bracket.failing_outcome}); {len(bracket.probes)} runs"
               + (f"; NOT MONOTONIC: docks at {[p.period for p in bracket.violations]}" if bracket.violations else ""))
     print(f"-> {out / MAP_CSV}")
+    return EXIT_OK
+
+
+def _report(arguments: argparse.Namespace) -> int:
+    from .figures import bursting_figure, read_run, run_figures
+    paths = [path for folder in arguments.runs for path in run_figures(read_run(folder), arguments.out)]
+    if arguments.bursting:
+        discrete, fine = (read_run(folder) for folder in arguments.bursting)
+        paths.append(bursting_figure(discrete, fine, arguments.out / "fig3_bursting.png"))
+    for path in paths:
+        print(path)
     return EXIT_OK
 
 

@@ -1,5 +1,6 @@
 """The run metrics (master/metrics.py): the definitions on synthetic series, the observers
-on hand-fed rows, and short runs of the project's scenarios through the master."""
+on hand-fed rows, and short runs of the project's scenarios through the master; and the
+figures (master/figures.py) drawn from those runs."""
 from __future__ import annotations
 
 import json
@@ -220,3 +221,22 @@ def test_an_observer_divergence_stops_the_run_cleanly(scenarios, tmp_path):
     assert 0.0 < divergence["time"] == result.time < 0.05
     assert result.message == divergence["reason"] and "plant.u_tip[2]" in divergence["reason"]
     assert observers[1].metrics()["error_final"] is not None
+
+
+# --- the figures (master/figures.py) from the same runs ------------------------------------------
+
+def test_report_draws_the_paper_figures_from_run_folders(scenarios, tmp_path):
+    docking, discrete, fine = tmp_path / "docking", tmp_path / "discrete", tmp_path / "fine"
+    assert main(["run", str(scenarios["docking_case2"]), "--out", str(docking), "--quiet", "--stop", "0.02"]) == 0
+    for folder, step in ((discrete, "0.002"), (fine, "0.0005")):
+        assert main(["run", str(scenarios["bursting"]), "--out", str(folder), "--quiet", "--stop", "0.1",
+                     "--step", step, "--output", "tracker.F"]) == 0
+    figures = tmp_path / "figures"
+    assert main(["report", str(docking), str(discrete), "--bursting", str(discrete), str(fine),
+                 "--out", str(figures)]) == 0
+    drawn = sorted(path.name for path in figures.iterdir())
+    assert drawn == sorted([f"docking_case2_fig{n}.png" for n in (
+        "4_configuration", "5_orientation", "6_tip", "7_commands", "8_disturbance_rejection", "9_lqr")]
+        + ["bursting_fig7_commands.png", "fig3_bursting.png"])  # the bursting runs kept tracker.F only
+    assert all((figures / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for name in drawn)
+    assert main(["report", str(tmp_path / "missing"), "--out", str(figures)]) == 2
