@@ -4,12 +4,17 @@ Prints microseconds per evaluation of M(q), h(q, qd) and qdd (one configuration,
 per partition() (a batch of 61 configurations), the wall time of PlantModel.advance over
 5 s at T = 1 ms with the default internal step (4 RK4 substeps, 80,000 evaluations of qdd),
 and, when fmus/plant builds, the wall time of the plant FMU driven through fmpy for the same
-5 s with F held. Run from the repository root: .venv/bin/python benchmarks/model_speed.py
+5 s with F held, exchanging values as the master does (ctypes arrays made once; FMPy's
+getReal builds them on every call, about 20 us for the 81 outputs). The wall times are the
+median of REPEAT runs (the machine is shared). Run from the repository root:
+.venv/bin/python benchmarks/model_speed.py [REPEAT]
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -85,26 +90,35 @@ def fmu_wall_time() -> float | None:
         slave.enterInitializationMode()
         slave.exitInitializationMode()
         slave.setReal(inputs, list(F_HELD))
+        refs_array = (ctypes.c_uint * len(outputs))(*outputs)
+        values = np.zeros(len(outputs))
+        values_pointer = values.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
         start = time.perf_counter()
         for k in range(round(DURATION / STEP)):
             slave.doStep(currentCommunicationPoint=k * STEP, communicationStepSize=STEP)
-            slave.getReal(outputs)
+            slave.fmi2GetReal(slave.component, refs_array, len(outputs), values_pointer)
         elapsed = time.perf_counter() - start
         slave.terminate()
         slave.freeInstance()
         return elapsed
 
 
-def main() -> None:
+def median_of(runs: list) -> str:
+    """'median s (run, run, ...)' of wall times [s]."""
+    return f"{statistics.median(runs):.2f} s wall (runs: {', '.join(f'{r:.2f}' for r in runs)})"
+
+
+def main(repeat: int = 3) -> None:
     print(machine(), "\n")
     robot = Robot()
     plant = PlantModel(robot)
     model_costs(robot, plant)
-    print(f"plant, {DURATION:g} s at T = {STEP:g} s (numpy): {plant_wall_time(plant):.2f} s wall")
-    elapsed = fmu_wall_time()
-    if elapsed is not None:
-        print(f"plant FMU, {DURATION:g} s at T = {STEP:g} s (fmpy FMU2Slave): {elapsed:.2f} s wall")
+    runs = [plant_wall_time(plant) for _ in range(repeat)]
+    print(f"plant, {DURATION:g} s at T = {STEP:g} s (numpy): {median_of(runs)}")
+    runs = [fmu_wall_time() for _ in range(repeat)]
+    if None not in runs:
+        print(f"plant FMU, {DURATION:g} s at T = {STEP:g} s (fmpy FMU2Slave): {median_of(runs)}")
 
 
 if __name__ == "__main__":
-    main()
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 3)

@@ -13,9 +13,13 @@ import math
 
 import numpy as np
 
-from .robot import N_RIGID, Robot
+from .robot import N_Q, N_RIGID, Robot
 
 DEFAULT_H_MAX = 2.5e-4  # [s]
+#: RK4 (Butcher tableau): stage i + 1 is evaluated at x + _RK4_NODES[i] h slope_i; the step
+#: is x + h / 6 (_RK4_WEIGHTS . slopes)
+_RK4_NODES = (0.5, 0.5, 1.0, None)
+_RK4_WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0])
 
 
 class NonFiniteStateError(ArithmeticError):
@@ -47,30 +51,34 @@ class PlantModel:
         qdd[:N_RIGID] = np.linalg.solve(M[:N_RIGID, :N_RIGID], rhs)
         return qdd
 
-    def rk4_step(self, q, qd, F, h: float):
-        """One classical RK4 step of length h [s] on (q, qd) -> (q, qd)."""
-        k1v = self.acceleration(q, qd, F)
-        q2, qd2 = q + 0.5 * h * qd, qd + 0.5 * h * k1v
-        k2v = self.acceleration(q2, qd2, F)
-        q3, qd3 = q + 0.5 * h * qd2, qd + 0.5 * h * k2v
-        k3v = self.acceleration(q3, qd3, F)
-        q4, qd4 = q + h * qd3, qd + h * k3v
-        k4v = self.acceleration(q4, qd4, F)
-        q_new = q + (h / 6.0) * (qd + 2.0 * qd2 + 2.0 * qd3 + qd4)
-        qd_new = qd + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        return q_new, qd_new
+    def rk4_step(self, x: np.ndarray, F: np.ndarray, h: float, qdd: np.ndarray | None = None):
+        """One classical RK4 step of length h [s] on the state x = [q, qd] (..., 32) -> (..., 32).
+        qdd: the acceleration at x under F when the caller already has it (stage 1)."""
+        slopes = np.empty((4,) + x.shape)  # [qd, qdd] (..., 32) at the four stages
+        stage = x
+        for i, advance in enumerate(_RK4_NODES):
+            slopes[i, ..., :N_Q] = stage[..., N_Q:]
+            slopes[i, ..., N_Q:] = (qdd if i == 0 and qdd is not None
+                                    else self.acceleration(stage[..., :N_Q], stage[..., N_Q:], F))
+            if advance:
+                stage = x + (advance * h) * slopes[i]
+        return x + (h / 6.0) * (_RK4_WEIGHTS @ slopes.reshape(4, -1)).reshape(x.shape)
 
-    def advance(self, q, qd, F, T: float, h_max: float = DEFAULT_H_MAX):
-        """Integrate over [0, T] [s] with F held, in ceil(T / h_max) equal substeps.
+    def advance(self, q, qd, F, T: float, h_max: float = DEFAULT_H_MAX, qdd=None):
+        """Integrate over [0, T] [s] with F held, in ceil(T / h_max) equal substeps; q, qd
+        (..., 16). qdd: the acceleration at (q, qd) under F when known (saves one evaluation).
         Returns (q, qd). Raises NonFiniteStateError when the state stops being finite."""
         n = substeps(T, h_max)
         h = T / n
+        if np.shape(q) != np.shape(qd):
+            q, qd = np.broadcast_arrays(q, qd)
+        x = np.concatenate([q, qd], axis=-1)
         with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
-            for _ in range(n):
-                q, qd = self.rk4_step(q, qd, F, h)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            for i in range(n):
+                x = self.rk4_step(x, F, h, qdd if i == 0 else None)
+        if not np.all(np.isfinite(x)):
             raise NonFiniteStateError("the state is no longer finite")
-        return q, qd
+        return x[..., :N_Q], x[..., N_Q:]
 
     def initial_state(self, q0: np.ndarray, qd0: np.ndarray):
         """The state the integration starts from: in rigid mode xi = xi' = 0."""

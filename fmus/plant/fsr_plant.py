@@ -2,7 +2,9 @@
 each doStep by `fsr.plant` (RK4, internal step dividing the communication step).
 
 Outputs after doStep(t_k, T) are the state at t_k+1; none depends on an input (no direct
-feedthrough). qdd is the acceleration at that state under the input held over the step.
+feedthrough). qdd is the acceleration at that state under the input held over the step; when
+the next step's input is the same, it is that step's first RK4 stage (16 evaluations of
+Eq. (19) per step of 1 ms instead of 17).
 """
 import math
 
@@ -57,6 +59,7 @@ class Plant(ArraySlave):
         self.w2d = self.real_vector("w2d", 5, OUTPUT, "sensor reading rates of arm 2 [m/s]")
         self.energy = self.real_scalar("energy", OUTPUT, "mechanical energy T + V [J]")
         self.model = None
+        self._F_of_qdd = b""  # the bytes of the F under which the published qdd was computed
 
     def initialise(self):
         if self.rigid not in (0, 1):
@@ -72,7 +75,11 @@ class Plant(ArraySlave):
     def step(self, current_time, step_size):
         if not np.all(np.isfinite(self.F)):
             raise ValueError("the input F is not finite")
-        q, qd = self.model.advance(self.q.copy(), self.qd.copy(), self.F.copy(), step_size, self.h_max[0])
+        F = self.F.copy()
+        # qdd was published for the current state under the F of the last step: when F is
+        # bit for bit the same, it is the first RK4 stage of this step
+        known = self.qdd if F.tobytes() == self._F_of_qdd else None
+        q, qd = self.model.advance(self.q, self.qd, F, step_size, self.h_max[0], known)
         self._publish(q, qd)
 
     def _publish(self, q, qd):
@@ -83,6 +90,7 @@ class Plant(ArraySlave):
         robot = self.model.robot
         qbar, qbar_d = robot.qbar(q, qd)
         self.q[:], self.qd[:], self.qdd[:] = q, qd, qdd
+        self._F_of_qdd = self.F.tobytes()
         self.ye[:] = robot.end_effector(qbar)
         self.yed[:] = robot.jacobian_bar(qbar) @ qbar_d
         self.u_tip[:], self.u_tip_d[:] = qbar[N_RIGID:], qbar_d[N_RIGID:]
