@@ -51,6 +51,7 @@ ERROR_COLUMNS = ("tracker.e[1]", "tracker.e[2]", "tracker.e[3]")
 TIP_COLUMNS = ("plant.u_tip[1]", "plant.u_tip[2]")
 COMMAND_PREFIXES = ("tracker.F[", "lqr.tau[")
 PLANT_PREFIX = "plant."
+NO_ERROR = {"position": None, "orientation": None}
 
 
 class RunRecord(Observer):
@@ -223,10 +224,12 @@ def tracking_metrics(times: np.ndarray, errors: np.ndarray, completed: bool, ste
     times (n,) s; errors (n, 3): e[1], e[2] (m), e[3] (rad); completed: the run reached its
     stop time; step: T (s). settling_time is the last sample time at which |e[1..2]| exceeds
     POSITION_BOUND_M or |e[3]| ORIENTATION_BOUND_RAD (the first sample time if it never
-    does; None when the last sample exceeds a bound); docked: the run completed and every
+    does; None when the last sample exceeds a bound); errors as {position, orientation},
+    both None where there is no sample (at 1 s of a shorter run); docked: the run completed and every
     sample from some t <= DOCKING_DEADLINE_S on is within both bounds."""
     if len(times) == 0:
-        return {"settling_time": None, "docked": False, "error_at_1s": None, "error_final": None}
+        return {"settling_time": None, "docked": False, "error_at_1s": dict(NO_ERROR),
+                "error_final": dict(NO_ERROR)}
     position, orientation = np.hypot(errors[:, 0], errors[:, 1]), np.abs(errors[:, 2])
     above = (position > POSITION_BOUND_M) | (orientation > ORIENTATION_BOUND_RAD)
     exceeded = np.flatnonzero(above)
@@ -245,7 +248,7 @@ def tracking_metrics(times: np.ndarray, errors: np.ndarray, completed: bool, ste
     at_1s = int(np.argmin(np.abs(times - DOCKING_DEADLINE_S)))
     reached = abs(times[at_1s] - DOCKING_DEADLINE_S) <= step / 2
     return {"settling_time": settling_time, "docked": bool(docked),
-            "error_at_1s": error_at(at_1s) if reached else None,
+            "error_at_1s": error_at(at_1s) if reached else dict(NO_ERROR),
             "error_final": error_at(len(times) - 1)}
 
 

@@ -86,7 +86,8 @@ def test_orientation_alone_or_an_error_above_at_the_end_keeps_it_unsettled():
     errors[-1, 0] = 2e-3
     result = tracking_metrics(times, errors, True, T)
     assert result["settling_time"] is None and not result["docked"]
-    assert tracking_metrics(times[:500], errors[:500], True, T)["error_at_1s"] is None
+    assert tracking_metrics(times[:500], errors[:500], True, T)["error_at_1s"] == {"position": None,
+                                                                                 "orientation": None}
 
 
 def test_tip_metrics_peak_final_and_last_half_second():
