@@ -4,6 +4,9 @@ Each fmus/<name>/ holds one script fsr_<name>.py whose Fmi2Slave subclass is the
 FMU carries that script, the `fsr` package (the robot model and the FMU support) and
 pythonfmu, so that it runs where only numpy, scipy and pythonfmu are installed. Every
 built FMU is checked with fmpy.validation.validate_fmu; a problem fails the build.
+
+A BuildError is a master.errors.MasterError: what fails a build is its input (a broken FMU
+script, an invalid model description), so `master build` exits with the bad-input code 2.
 """
 from __future__ import annotations
 
@@ -12,11 +15,16 @@ from pathlib import Path
 from fmpy.validation import validate_fmu
 from pythonfmu.builder import FmuBuilder
 
+from .errors import MasterError
+
 SHARED_PACKAGE = "fsr"
 
 
-class BuildError(RuntimeError):
-    """An FMU could not be built, or the built FMU is not valid."""
+class BuildError(MasterError):
+    """An FMU could not be built, or the built FMU is not valid; the message is one line."""
+
+    def __init__(self, message: str):
+        super().__init__(" | ".join(line.strip() for line in message.splitlines() if line.strip()))
 
 
 def fmu_sources(fmus_dir: Path) -> dict[str, Path]:

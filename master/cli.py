@@ -131,6 +131,7 @@ def _parser() -> argparse.ArgumentParser:
                                        description="Build fmus/<name>/ into build/fmus/<name>.fmu, then "
                                                    "pack ssp/<name>/ into build/ssp/<name>.ssp.")
     build_parser.add_argument("--repo", type=Path, default=Path.cwd(), help="repository root (default .)")
+    build_parser.add_argument("--out", type=Path, help="output folder for fmus/ and ssp/ (default REPO/build)")
     build_parser.set_defaults(handler=_build)
 
     map_parser = commands.add_parser(
@@ -285,8 +286,9 @@ def _build(arguments: argparse.Namespace) -> int:
     from .build import build_fmus  # written with the FMU build (foundation issue)
     from .pack import pack_scenarios
     repo = arguments.repo.resolve()
-    fmus = build_fmus(repo, repo / "build" / "fmus")
-    packed = pack_scenarios(repo / "ssp", repo / "build" / "fmus", repo / "build" / "ssp")
+    out = arguments.out.resolve() if arguments.out else repo / "build"
+    fmus = build_fmus(repo, out / "fmus")  # BuildError is a MasterError: exit 2
+    packed = pack_scenarios(repo / "ssp", out / "fmus", out / "ssp")
     for path in [*fmus, *packed]:
         print(path)
     return EXIT_OK

@@ -1,0 +1,77 @@
+"""`master build` end to end: every FMU of fmus/ built and valid, every ssp/ folder packed with
+exactly the FMUs it names (the ones just built), each archive accepted by `master validate`; a
+broken FMU script ends the build with one line on stderr and exit code 2."""
+from __future__ import annotations
+
+import shutil
+import zipfile
+from pathlib import Path
+
+import pytest
+from fmpy.validation import validate_fmu
+from lxml import etree
+
+from master.build import fmu_sources, repository_root
+from master.cli import main
+from master.ssp import SSD_NAME
+from tests.master.test_master_cli import master_command
+
+REPO = repository_root()
+SSD_NAMESPACE = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
+
+
+def named_fmus(folder: Path) -> set[str]:
+    """The FMU sources (resources/<name>.fmu) the folder's SSD names, read with lxml alone."""
+    document = etree.parse(str(folder / SSD_NAME))
+    return {component.get("source") for component in document.iter(f"{SSD_NAMESPACE}Component")}
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Path:
+    """The output folder of `master build --repo REPO --out OUT`, run as a user runs it."""
+    out = tmp_path_factory.mktemp("build")
+    done = master_command("build", "--repo", str(REPO), "--out", str(out), cwd=out)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    return out
+
+
+def test_every_fmu_is_built_and_valid(built):
+    names = set(fmu_sources(REPO / "fmus"))
+    assert names >= {"plant", "target", "tracker", "lqr"}
+    assert {path.stem for path in (built / "fmus").glob("*.fmu")} == names
+    for name in names:
+        assert validate_fmu(str(built / "fmus" / f"{name}.fmu")) == [], name
+
+
+def test_every_scenario_is_packed_with_exactly_its_fmus(built):
+    folders = sorted(p for p in (REPO / "ssp").iterdir() if (p / SSD_NAME).is_file())
+    assert {"docking_case2", "docking_paper_T"} <= {folder.name for folder in folders}
+    assert {path.stem for path in (built / "ssp").glob("*.ssp")} == {folder.name for folder in folders}
+    for folder in folders:
+        with zipfile.ZipFile(built / "ssp" / f"{folder.name}.ssp") as archive:
+            members = set(archive.namelist())
+            fmus = {name for name in members if name.endswith(".fmu")}
+            assert fmus == named_fmus(folder), folder.name
+            assert members - fmus == {SSD_NAME, *(p.name for p in folder.glob("*.ssv"))}, folder.name
+            for member in fmus:
+                assert archive.read(member) == (built / "fmus" / Path(member).name).read_bytes(), member
+
+
+def test_every_archive_passes_master_validate(built, capsys):
+    for archive in sorted((built / "ssp").glob("*.ssp")):
+        assert main(["validate", str(archive)]) == 0, archive.name
+        assert f"{archive.stem}: valid" in capsys.readouterr().out
+
+
+def test_a_broken_fmu_script_fails_the_build_with_one_line_and_code_2(tmp_path):
+    repo = tmp_path / "repo"
+    shutil.copytree(REPO / "fmus", repo / "fmus", ignore=shutil.ignore_patterns("__pycache__"))
+    (repo / "ssp").mkdir()
+    script = repo / "fmus" / "tracker" / "fsr_tracker.py"
+    script.write_text(script.read_text(encoding="utf-8") + "\ndef broken(:\n", encoding="utf-8")
+    done = master_command("build", "--repo", str(repo), "--out", str(tmp_path / "out"), cwd=tmp_path)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert done.stderr.startswith(f"master: building {script}: ")
+    assert not (tmp_path / "out" / "fmus" / "tracker.fmu").exists()
