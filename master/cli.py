@@ -147,7 +147,9 @@ def _parser() -> argparse.ArgumentParser:
                             help="log-spaced probes on the bracket before bisecting (default 2: its ends)")
     map_parser.add_argument("--tolerance", type=float, default=0.05,
                             help="relative width at which bisection stops (default 0.05)")
-    map_parser.add_argument("--stop", type=float, default=2.0, help="stop time of each run (s), default 2")
+    map_parser.add_argument("--stop", type=float,
+                            help="stop time of each run (s); default the scenario's: a slow divergence "
+                                 "can start after 2 s (docs/stability.md)")
     map_parser.add_argument("--workers", type=_positive_int, help="local worker processes (default: cores)")
     map_parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a running Dask scheduler")
     map_parser.add_argument("--out", type=Path, help="output folder (default results/map_<scenario>)")

@@ -36,22 +36,24 @@ CSV_FIELDS = ("variant", "description", "overrides", "algorithm", "largest_docki
 @dataclass(frozen=True)
 class MapSettings:
     """The search of every variant: bracket ends t_min < t_max (s), relative tolerance,
-    grid points on the bracket (2: the ends) and the runs' stop time (s)."""
+    grid points on the bracket (2: the ends) and the runs' stop time (s; None: the
+    scenario's own, which the docking contract's "to the end" refers to)."""
 
     t_min: float
     t_max: float
     tolerance: float
     grid_points: int
-    stop_time: float
+    stop_time: float | None
 
 
 @dataclass(frozen=True)
 class ProbeRequest:
-    """One run: `scenario` path, period T (s), stop time (s) and the variant's choices."""
+    """One run: `scenario` path, period T (s), stop time (s; None: the scenario's) and the
+    variant's choices."""
 
     scenario: str
     period: float
-    stop_time: float
+    stop_time: float | None
     overrides: tuple[str, ...]
     algorithm: str | None
 
@@ -74,8 +76,9 @@ def run_probe(request: ProbeRequest) -> ProbeResult:
     from .cli import main
     with tempfile.TemporaryDirectory(prefix="master-map-") as folder:
         out = Path(folder)
-        argv = ["run", request.scenario, "--step", repr(request.period), "--stop", repr(request.stop_time),
-                "--out", str(out), "--output", "tracker.e", "--quiet"]
+        argv = ["run", request.scenario, "--step", repr(request.period), "--out", str(out),
+                "--output", "tracker.e", "--quiet"]
+        argv += ["--stop", repr(request.stop_time)] if request.stop_time is not None else []
         argv += [item for text in request.overrides for item in ("--set", text)]
         argv += ["--algorithm", request.algorithm] if request.algorithm else []
         stdout, stderr = io.StringIO(), io.StringIO()
@@ -139,7 +142,7 @@ def _client(workers: int | None, scheduler: str | None):
 
 
 def _search(client, scenario: Path, variants: Sequence[Variant], searches: dict[str, Bisection],
-            stop_time: float, out: Path, progress: bool) -> None:
+            stop_time: float | None, out: Path, progress: bool) -> None:
     from distributed import as_completed
     from tqdm import tqdm
     by_name = {v.name: v for v in variants}
@@ -216,7 +219,8 @@ def _plot(lines: Sequence[VariantMap], title: str, settings: MapSettings, path: 
     axes.axhline(1e-3, color="black", linestyle=":", linewidth=1, label="paper's T = 1 ms")
     axes.set_ylim(settings.t_min / 1.5, settings.t_max * 1.5)
     axes.set_ylabel("sampling period T (s)")
-    axes.set_title(f"{title}: stability map (stop {settings.stop_time:g} s, tolerance "
+    stop = "the scenario's" if settings.stop_time is None else f"{settings.stop_time:g} s"
+    axes.set_title(f"{title}: stability map (stop {stop}, tolerance "
                    f"{settings.tolerance:.0%}; gray: nothing docks down to t_min)")
     axes.tick_params(axis="x", labelrotation=20)
     axes.legend(fontsize="small")

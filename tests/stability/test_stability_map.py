@@ -26,7 +26,8 @@ def assert_bracket_is_exact(line: dict, rate: float, docks, tolerance: float) ->
 def test_local_cluster_map_of_two_variants(decay_scenario, decay_docks, tmp_path):
     variants = (Variant("slow", "rate 10 /s", ("tracker.rate=10",)),
                 Variant("fast", "rate 20 /s", ("tracker.rate=20",)))
-    settings = MapSettings(t_min=T_MIN, t_max=T_MAX, tolerance=0.1, grid_points=2, stop_time=STOP)
+    # stop_time None: the scenario's own stopTime, 1.5 s (= STOP)
+    settings = MapSettings(t_min=T_MIN, t_max=T_MAX, tolerance=0.1, grid_points=2, stop_time=None)
     lines = make_map(decay_scenario, variants, settings, tmp_path, workers=2, progress=False)
     document = json.loads((tmp_path / MAP_JSON).read_text())
     by_name = {line["variant"]: line for line in document["variants"]}
