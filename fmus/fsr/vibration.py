@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 
 from .partition import Partition
 from .robot import N_RIGID, Robot
@@ -51,6 +52,10 @@ DESIGN_MODELS = {0: "Eq. (51): M_e, C_e, K_e", 1: "Eq. (64): M_e*, C_e, K_e",
                  2: "Eqs. (62)-(63): M_e*, C_e*, K_e*"}
 COMPENSATIONS = {0: "none", 1: "Eq. (50) with qdd_r(k-1)", 2: "Eq. (59) with u_r(k)"}
 STATE_SOURCES = {0: "sensor readings w, w' through Eq. (11)", 1: "q, qd"}
+
+_dgesv, _dgeev = scipy.linalg.lapack.dgesv, scipy.linalg.lapack.dgeev
+_EYE_E = np.eye(N_E)
+_A_PATTERN = np.eye(N_X, k=N_E)  # the [0, I] rows of A in Eq. (54)
 
 
 class LqrParameterError(ValueError):
@@ -118,14 +123,15 @@ def design_matrices(blocks: Partition, design_model: int):
 
 
 def state_space(M, C, K_d):
-    """A (20, 20) [1, 1/s, 1/s^2] and B (20, 10) [1/kg-like] of Eq. (54)."""
-    Minv = np.linalg.inv(M)
-    A = np.zeros((N_X, N_X))
-    A[:N_E, N_E:] = np.eye(N_E)
-    A[N_E:, :N_E] = -Minv @ K_d
-    A[N_E:, N_E:] = -Minv @ C
+    """A (20, 20) [1, 1/s, 1/s^2] and B (20, 10) [1/kg-like] of Eq. (54): M^-1 K_d, M^-1 C
+    and M^-1 from one LU factorisation of M (LAPACK dgesv)."""
+    _, _, solved, info = _dgesv(M, np.hstack([K_d, C, _EYE_E]))
+    if info != 0:
+        raise np.linalg.LinAlgError(f"the design-model mass matrix is singular (dgesv info {info})")
+    A = _A_PATTERN.copy()
+    A[N_E:] = -solved[:, :N_X]
     B = np.zeros((N_X, N_E))
-    B[N_E:] = Minv
+    B[N_E:] = solved[:, N_X:]
     return A, B
 
 
@@ -143,11 +149,14 @@ def zero_order_hold(A, B, T: float):
 # ---------------------------------------------------------------------------- Riccati, gain
 def riccati_residual(Ahat, Bhat, Q, R, Khat):
     """Res = Ahat^T Khat Ahat - Khat - Ahat^T Khat Bhat (R + Bhat^T Khat Bhat)^-1 Bhat^T Khat
-    Ahat + Q of Eq. (57) (20, 20), with the gain (10, 20) of Eq. (56) at this Khat."""
-    KA, KB = Khat @ Ahat, Khat @ Bhat
-    S = R + Bhat.T @ KB
-    gain = np.linalg.solve(S, KB.T @ Ahat)
-    residual = Ahat.T @ KA - Khat - (KB.T @ Ahat).T @ gain + Q
+    Ahat + Q of Eq. (57) (20, 20), with the gain (10, 20) of Eq. (56) at this Khat. The three
+    products X^T Khat Y (X, Y = Ahat, Bhat) are the blocks of one [Ahat Bhat]^T Khat [Ahat Bhat]."""
+    AB = np.hstack([Ahat, Bhat])
+    W = AB.T @ (Khat @ AB)
+    _, _, gain, info = _dgesv(R + W[N_X:, N_X:], W[N_X:, :N_X])
+    if info != 0:
+        raise np.linalg.LinAlgError(f"R + Bhat^T Khat Bhat is singular (dgesv info {info})")
+    residual = W[:N_X, :N_X] - Khat - W[:N_X, N_X:] @ gain + Q
     return 0.5 * (residual + residual.T), gain
 
 
@@ -173,8 +182,11 @@ def solve_stein(Acl, W):
 
 
 def spectral_radius(matrix) -> float:
-    """max |eig| of a square matrix."""
-    return float(np.abs(np.linalg.eigvals(matrix)).max())
+    """max |eig| of a square matrix (LAPACK dgeev, eigenvalues only)."""
+    real, imaginary, _, _, info = _dgeev(matrix, compute_vl=0, compute_vr=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eigenvalues did not converge (dgeev info {info})")
+    return float(np.hypot(real, imaginary).max())
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,11 @@ does not enter the velocity terms):
   "inertial"   K_M, K_M^e                       qdd_r[k]          (linear)
 
 The coefficients c are fitted by least squares to `partition()` at random rigid states
-when the model is built. The fit must reproduce the samples to rounding (relative
-residual below FIT_TOLERANCE, checked); otherwise the structure above does not hold for
-the model and construction fails rather than hand out approximate blocks.
+when the model is built; most are zero by structure (an entry involves few of the
+functions) and are set to zero (STRUCTURAL_ZERO). The remaining fit must reproduce the
+samples to rounding (relative residual below FIT_TOLERANCE, checked); otherwise the
+structure above does not hold for the model and construction fails rather than hand out
+approximate blocks.
 """
 from __future__ import annotations
 
@@ -35,6 +37,10 @@ from .robot import N_RIGID, Robot
 
 #: the largest relative misfit (per group, Frobenius) accepted when identifying the blocks
 FIT_TOLERANCE = 1e-11
+#: fitted coefficients below this fraction of their group's largest are zero by structure
+#: (they come out of the fit at 1e-13 of it and less, the others at 1e-4 and more); about
+#: 480 of the 75,000 coefficients remain, and the blocks are their sums (no dense product)
+STRUCTURAL_ZERO = 1e-8
 #: random rigid states used for the fit (the largest group has 4 * 5 / 2 * 21 = 210 terms)
 FIT_SAMPLES = 320
 
@@ -44,7 +50,8 @@ _ARGUMENTS = np.vstack([np.eye(4)] + [np.eye(4)[i] - np.eye(4)[j] for i, j in _P
 _ANGLE_RATES = slice(2, N_RIGID)  # the velocity terms do not depend on x0', y0'
 _UPPER = np.triu_indices(N_RIGID - 2)
 
-_N_TRIG = 1 + 2 * _ARGUMENTS.shape[0]
+_N_ARGUMENTS = _ARGUMENTS.shape[0]
+_N_TRIG = 1 + 2 * _N_ARGUMENTS
 # (fields of Partition, group name) in the order of the monomials p, and how many of them
 _GROUPS = (
     (("M_r", "M_re", "M_e"), "mass"),
@@ -53,6 +60,7 @@ _GROUPS = (
     (("K_M", "K_Me"), "inertial"),
 )
 _GROUP_MONOMIALS = (1, 4, 10, N_RIGID)
+_N_MONOMIALS = sum(_GROUP_MONOMIALS)
 
 
 class DesignModelFitError(ArithmeticError):
@@ -62,17 +70,23 @@ class DesignModelFitError(ArithmeticError):
 def trig_basis(theta: np.ndarray) -> np.ndarray:
     """phi(th) (..., 21) for the absolute angles th = [th0, th1, th2, th3] (..., 4) [rad]."""
     arguments = theta @ _ARGUMENTS.T
-    one = np.ones(theta.shape[:-1] + (1,))
-    return np.concatenate([one, np.cos(arguments), np.sin(arguments)], axis=-1)
+    phi = np.empty(theta.shape[:-1] + (_N_TRIG,))
+    phi[..., 0] = 1.0
+    np.cos(arguments, out=phi[..., 1:1 + _N_ARGUMENTS])
+    np.sin(arguments, out=phi[..., 1 + _N_ARGUMENTS:])
+    return phi
 
 
 def monomials(qd_r: np.ndarray, qdd_r: np.ndarray) -> np.ndarray:
     """p = [1, w (4), w_k w_l (k <= l, 10), qdd_r (6)] (..., 21) of all groups, in the order
     of _GROUPS, from qd_r (..., 6) [m/s, rad/s] and qdd_r (..., 6) [m/s^2, rad/s^2]."""
     w = qd_r[..., _ANGLE_RATES]
-    w2 = (w[..., :, None] * w[..., None, :])[..., _UPPER[0], _UPPER[1]]
-    one = np.ones(qd_r.shape[:-1] + (1,))
-    return np.concatenate([one, w, w2, qdd_r], axis=-1)
+    p = np.empty(qd_r.shape[:-1] + (_N_MONOMIALS,))
+    p[..., 0] = 1.0
+    p[..., 1:5] = w
+    np.multiply(w[..., _UPPER[0]], w[..., _UPPER[1]], out=p[..., 5:15])
+    p[..., 15:] = qdd_r
+    return p
 
 
 def features(q_r: np.ndarray, qd_r: np.ndarray, qdd_r: np.ndarray) -> np.ndarray:
@@ -104,27 +118,30 @@ class DesignModel:
         qdd_r = rng.normal(0.0, 1.0, (samples, N_RIGID))
         parts = [partition(robot, *state) for state in zip(q_r, qd_r, qdd_r)]
         all_features = features(q_r, qd_r, qdd_r)
-        self._steps, self._fields = [], []
+        self._fields = []
+        terms = []  # (feature indices, entry indices, coefficients) of the nonzero c_m, per group
         feature_start = entry_start = 0
         for (names, _), count in zip(_GROUPS, _GROUP_MONOMIALS):
             columns = slice(feature_start, feature_start + count * _N_TRIG)
             targets = np.stack([np.concatenate([getattr(p, f).ravel() for f in names])
                                 for p in parts])
             coefficients = np.linalg.lstsq(all_features[:, columns], targets, rcond=None)[0]
+            coefficients[np.abs(coefficients) <= STRUCTURAL_ZERO * np.abs(coefficients).max()] = 0.0
             misfit = (np.linalg.norm(all_features[:, columns] @ coefficients - targets)
                       / np.linalg.norm(targets))
             if not misfit < FIT_TOLERANCE:
                 raise DesignModelFitError(
                     f"design-model blocks {names}: trigonometric fit misfit {misfit:.2e} "
                     f"> {FIT_TOLERANCE:.0e}; the model's structure has changed")
-            entries = slice(entry_start, entry_start + targets.shape[1])
-            self._steps.append((columns, coefficients, entries))
+            feature, entry = np.nonzero(coefficients)
+            terms.append((feature + columns.start, entry + entry_start, coefficients[feature, entry]))
             for f in names:
                 shape = getattr(parts[0], f).shape
                 size = int(np.prod(shape))
                 self._fields.append(_Field(f, shape, slice(entry_start, entry_start + size)))
                 entry_start += size
             feature_start = columns.stop
+        self._term_feature, self._term_entry, self._term_coefficient = map(np.concatenate, zip(*terms))
         self._n_entries = entry_start
         self._K = parts[0].K
 
@@ -133,8 +150,7 @@ class DesignModel:
         qdd_r (6,) [m/s^2, rad/s^2], the acceleration used in K_M and K_M^e."""
         qdd_r = np.asarray(qdd_r, float)
         f = features(np.asarray(q_r, float), np.asarray(qd_r, float), qdd_r)
-        flat = np.empty(self._n_entries)
-        for columns, coefficients, entries in self._steps:
-            np.matmul(f[columns], coefficients, out=flat[entries])
+        flat = np.bincount(self._term_entry, f[self._term_feature] * self._term_coefficient,
+                           self._n_entries)  # every entry: the sum of its terms c_m p phi_m
         values = {field.name: flat[field.span].reshape(field.shape) for field in self._fields}
         return Partition(K=self._K, qdd_r=qdd_r, **values)
