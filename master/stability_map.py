@@ -200,7 +200,7 @@ def write_map(lines: Sequence[VariantMap], scenario: Path, settings: MapSettings
             writer.writerow({**{key: row[key] for key in CSV_FIELDS},
                              "overrides": " ".join(line.variant.overrides),
                              "violations": " ".join(repr(p["period"]) for p in row["violations"])})
-    _plot(lines, scenario.name, settings, out / MAP_PNG)
+    _plot(lines, scenario.stem, settings, out / MAP_PNG)
 
 
 def _plot(lines: Sequence[VariantMap], title: str, settings: MapSettings, path: Path) -> None:
@@ -220,8 +220,8 @@ def _plot(lines: Sequence[VariantMap], title: str, settings: MapSettings, path: 
     axes.set_ylim(settings.t_min / 1.5, settings.t_max * 1.5)
     axes.set_ylabel("sampling period T (s)")
     stop = "the scenario's" if settings.stop_time is None else f"{settings.stop_time:g} s"
-    axes.set_title(f"{title}: stability map (stop {stop}, tolerance "
-                   f"{settings.tolerance:.0%}; gray: nothing docks down to t_min)")
+    axes.set_title(f"{title}: stability map (stop {stop}, tolerance {settings.tolerance:.0%})\n"
+                   f"gray: nothing docks down to t_min = {settings.t_min:g} s", fontsize="medium")
     axes.tick_params(axis="x", labelrotation=20)
     axes.legend(fontsize="small")
     figure.savefig(path, dpi=110)
