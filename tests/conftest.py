@@ -1,5 +1,7 @@
 """Shared fixtures: the project's FMUs built once per test session, and what FMUs log."""
 import logging
+import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -35,3 +37,21 @@ def fmu_messages(capfd, caplog):
         captured = capfd.readouterr()
         return "\n".join([captured.out, captured.err, *(r.getMessage() for r in caplog.records)])
     return read
+
+
+def pytest_sessionfinish(session, exitstatus):
+    session.config.stash[_EXIT_STATUS] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """End the process with pytest's own exit status, without interpreter teardown: the
+    pythonfmu FMUs loaded by the tests cannot be unloaded, and tearing the interpreter down
+    under them sometimes aborts ("corrupted double-linked list") after every test has run
+    (the master's CLI ends its process the same way, master/cli.py)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(config.stash.get(_EXIT_STATUS, 1))
+
+
+_EXIT_STATUS = pytest.StashKey[int]()
