@@ -15,6 +15,8 @@ import tempfile
 import traceback
 from pathlib import Path
 
+import scipy.linalg  # noqa: F401 -- loads scipy's own OpenBLAS now, so that the one-thread
+# limit below covers it too (the LQR FMU would load it later, outside the limit)
 from threadpoolctl import threadpool_limits
 
 from . import __version__

@@ -5,6 +5,8 @@ import sys
 from pathlib import Path
 
 import pytest
+import scipy.linalg  # noqa: F401 -- loads scipy's own OpenBLAS now, so that the one-thread
+# limit below covers it too (the LQR FMU would load it later, outside the limit)
 from threadpoolctl import threadpool_limits
 
 from master.build import build_fmus, fmu_sources, repository_root
