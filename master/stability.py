@@ -15,18 +15,13 @@ above a failing one contradicts the assumption and is reported, never hidden.
 """
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from .errors import MasterError
+from .metrics import DOCKING_DEADLINE_S
 
-POSITION_TOLERANCE_M = 1e-3
-ORIENTATION_TOLERANCE_RAD = 1e-3
-DOCKING_DEADLINE_S = 1.0
-ERROR_COLUMNS = ("tracker.e[1]", "tracker.e[2]", "tracker.e[3]")
 PERIOD_DIGITS = 4  # significant digits of a probed T: readable folder names, still << 5 % apart
 
 
@@ -54,6 +49,8 @@ DEFAULT_VARIANTS = (
             ("tracker.algorithm=1", "tracker.case=1")),
     Variant("tip_acceleration", "tracker tip_acceleration term on",
             ("tracker.tip_acceleration=1",)),
+    Variant("tip_acceleration_filtered", "tip_acceleration term on, measured through a 50 ms low-pass "
+            "started from rest (fsr.filters)", ("tracker.tip_acceleration=1", "tracker.tip_acceleration_tau=0.05")),
     Variant("compensation_eq50", "LQR compensation Eq. (50)", ("lqr.compensation=1",)),
     Variant("design_model_Me", "LQR design model M_e (Eq. 64 with M_e)", ("lqr.design_model=0",)),
     Variant("jacobi", "Jacobi coupling (one sample of delay on every connection)", algorithm="jacobi"),
@@ -85,33 +82,16 @@ class Tracking:
     final_error: tuple[float, float] | None
 
 
-def settle(times: Sequence[float], errors: Sequence[Sequence[float]], completed: bool) -> Tracking:
-    """Docking from the rows: `times` (s) and per row e[1], e[2] (m), e[3] (rad). Docked
-    when the run `completed` and every row from some t <= DOCKING_DEADLINE_S on is below
-    both tolerances (a non-finite error is above)."""
-    settling = None
-    for time, (ex, ey, eth) in zip(reversed(times), reversed(errors)):
-        # `not (x < tol)` also flags nan
-        if not (math.hypot(ex, ey) < POSITION_TOLERANCE_M and abs(eth) < ORIENTATION_TOLERANCE_RAD):
-            break
-        settling = time
-    final = (math.hypot(errors[-1][0], errors[-1][1]), abs(errors[-1][2])) if len(errors) else None
-    docked = completed and settling is not None and settling <= DOCKING_DEADLINE_S
-    return Tracking(docked=docked, settling_time=settling, final_error=final)
-
-
-def tracking_of_run(results_csv: Path, completed: bool) -> Tracking:
-    """Docking of one run from its results.csv (needs the ERROR_COLUMNS). The one place to
-    switch to summary.json["metrics"]["tracking"] once master/metrics.py provides it."""
-    try:
-        with open(results_csv, newline="", encoding="utf-8") as file:
-            reader = csv.reader(file)
-            header = next(reader)
-            columns = [header.index(name) for name in ("time", *ERROR_COLUMNS)]
-            rows = [[float(row[i]) for i in columns] for row in reader if len(row) == len(header)]
-    except (OSError, StopIteration, ValueError) as error:
-        raise StabilityError(f"{results_csv}: no tracking error columns {ERROR_COLUMNS} ({error})") from error
-    return settle([row[0] for row in rows], [row[1:] for row in rows], completed)
+def tracking_of_summary(summary: dict) -> Tracking:
+    """Docking of one run as its summary.json reports it: the tracking metrics of
+    master/metrics.py (docs/metrics.md), the project's one definition of "docks"."""
+    tracking = summary.get("metrics", {}).get("tracking")
+    if tracking is None:
+        raise StabilityError("the run's summary.json has no tracking metrics (no tracker.e outputs)")
+    final = tracking.get("error_final") or {}
+    position, orientation = final.get("position"), final.get("orientation")
+    return Tracking(docked=bool(tracking["docked"]), settling_time=tracking["settling_time"],
+                    final_error=None if position is None else (position, orientation))
 
 
 # ---------------------------------------------------------------------- bisection

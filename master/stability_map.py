@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from .stability import Bisection, Bracket, StabilityError, Variant, describe, tracking_of_run
+from .stability import Bisection, Bracket, StabilityError, Variant, describe, tracking_of_summary
 
 MAP_JSON, MAP_CSV, MAP_PNG = "stability_map.json", "stability_map.csv", "stability_map.png"
 SINGLE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
@@ -88,7 +88,7 @@ def run_probe(request: ProbeRequest) -> ProbeResult:
         summary = json.loads(summary_path.read_text(encoding="utf-8")) if summary_path.is_file() else None
         if summary is None:
             return ProbeResult(code, False, f"failed (exit code {code})", None, stderr.getvalue())
-        tracking = tracking_of_run(out / "results.csv", summary["status"] == "completed")
+        tracking = tracking_of_summary(summary)
         return ProbeResult(code, tracking.docked, describe(summary["status"], summary["time"], tracking),
                            summary, stderr.getvalue())
 

@@ -8,7 +8,7 @@ import pytest
 
 from master.cli import parse_override
 from master.stability import (DEFAULT_VARIANTS, Bisection, StabilityError, Tracking, describe,
-                              log_grid, settle, variants_named)
+                              log_grid, tracking_of_summary, variants_named)
 
 
 def search(predicate, t_min=1e-4, t_max=1e-2, tolerance=0.05, grid_points=2) -> Bisection:
@@ -85,35 +85,17 @@ def test_bad_brackets_tolerances_and_unasked_periods_are_refused():
 
 
 # ---------------------------------------------------------------------- docking verdict
-def rows(errors_at):
-    """Rows every 0.1 s to 2 s with the errors errors_at(t) -> (ex, ey, eth)."""
-    times = [round(0.1 * k, 10) for k in range(21)]
-    return times, [errors_at(t) for t in times]
-
-
-def test_settles_before_the_deadline_and_stays_docked():
-    times, errors = rows(lambda t: (0.1, 0.1, 0.0) if t < 0.55 else (6e-4, 6e-4, 5e-4))
-    tracking = settle(times, errors, completed=True)
-    assert tracking.docked and tracking.settling_time == 0.6
-    assert tracking.final_error == pytest.approx((math.hypot(6e-4, 6e-4), 5e-4))
-    # the position norm counts, not each component: 8e-4 and 8e-4 is 1.13e-3 m
-    times, errors = rows(lambda t: (0.1, 0.0, 0.0) if t < 0.55 else (8e-4, 8e-4, 0.0))
-    assert not settle(times, errors, completed=True).docked
-
-
-@pytest.mark.parametrize("late", [(2e-3, 0.0, 0.0), (0.0, 0.0, -2e-3), (math.nan, 0.0, 0.0)])
-def test_an_error_above_tolerance_after_the_deadline_is_not_docked(late):
-    times, errors = rows(lambda t: late if 1.45 < t < 1.55 else (0.0, 0.0, 0.0))
-    tracking = settle(times, errors, completed=True)
-    assert not tracking.docked and tracking.settling_time == 1.6
-
-
-def test_settling_after_the_deadline_or_an_incomplete_run_is_not_docked():
-    times, errors = rows(lambda t: (0.1, 0.0, 0.0) if t < 1.05 else (0.0, 0.0, 0.0))
-    assert settle(times, errors, completed=True) == Tracking(False, 1.1, (0.0, 0.0))
-    times, errors = rows(lambda t: (0.0, 0.0, 0.0))
-    assert settle(times, errors, completed=True).docked
-    assert not settle(times, errors, completed=False).docked
+def test_the_verdict_is_the_runs_own_tracking_metrics():
+    """The map judges a run by summary.json["metrics"]["tracking"] (master/metrics.py, tested
+    in tests/master/test_metrics.py): one definition of docking for the whole project."""
+    summary = {"metrics": {"tracking": {"docked": True, "settling_time": 0.88,
+                                        "error_final": {"position": 1e-6, "orientation": 2e-7}}}}
+    assert tracking_of_summary(summary) == Tracking(True, 0.88, (1e-6, 2e-7))
+    stopped = {"metrics": {"tracking": {"docked": False, "settling_time": None,
+                                        "error_final": {"position": None, "orientation": None}}}}
+    assert tracking_of_summary(stopped) == Tracking(False, None, None)
+    with pytest.raises(StabilityError, match="no tracking metrics"):
+        tracking_of_summary({"metrics": {}})
 
 
 def test_outcome_texts_name_what_the_run_did():
@@ -127,12 +109,12 @@ def test_outcome_texts_name_what_the_run_did():
 # ---------------------------------------------------------------------- variants
 def test_default_variants_change_one_choice_each_through_set_texts():
     names = [v.name for v in DEFAULT_VARIANTS]
-    assert names == ["base", "original_law", "tip_acceleration", "compensation_eq50",
-                     "design_model_Me", "jacobi"]
+    assert names == ["base", "original_law", "tip_acceleration", "tip_acceleration_filtered",
+                     "compensation_eq50", "design_model_Me", "jacobi"]
     for variant in DEFAULT_VARIANTS:
         for text in variant.overrides:
             parse_override(text)  # raises on a malformed --set
-    assert variants_named(["jacobi", "base"]) == (DEFAULT_VARIANTS[5], DEFAULT_VARIANTS[0])
+    assert variants_named(["jacobi", "base"]) == (DEFAULT_VARIANTS[-1], DEFAULT_VARIANTS[0])
     with pytest.raises(StabilityError, match="unknown"):
         variants_named(["base", "nope"])
     with pytest.raises(StabilityError, match="twice"):
