@@ -6,7 +6,8 @@ InitialUnknowns. This base class
 
 * backs every Real variable by one float64 buffer indexed by value reference, so that a
   vector such as ``q[1..16]`` is a numpy view the model code reads and writes directly,
-  and ``fmi2GetReal``/``fmi2SetReal`` are a single fancy-indexing operation;
+  and ``fmi2GetReal``/``fmi2SetReal`` are a single fancy-indexing operation (each distinct
+  list of value references is converted to an index array and checked once);
 * writes ``ModelStructure/Outputs`` and ``InitialUnknowns`` with explicit dependencies:
   none for a plant (no direct feedthrough), every input for a sampled controller, whose
   commands for [t_k, t_k+1) are computed in doStep(t_k) from the inputs set at t_k.
@@ -30,6 +31,7 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
 CAPACITY = 2048  # value references per FMU; far above what any FMU here declares
+MAX_REMEMBERED_LISTS = 64  # distinct value-reference lists of get_real/set_real kept converted
 
 
 class ArraySlave(Fmi2Slave):
@@ -44,6 +46,7 @@ class ArraySlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._buffer = np.zeros(CAPACITY)
         self._is_real = np.zeros(CAPACITY, dtype=bool)
+        self._indices_of: dict[tuple, np.ndarray] = {}  # see _real_indices
 
     # ------------------------------------------------------------------ declaration
     def real_vector(self, name: str, size: int, causality: Fmi2Causality, description: str,
@@ -87,14 +90,23 @@ class ArraySlave(Fmi2Slave):
 
     # ------------------------------------------------------------------ fast access
     def get_real(self, vrs):
-        if not self._is_real[vrs].all():
-            raise TypeError(f"{self.instance_name}: a value reference in {vrs} is not a Real")
-        return self._buffer[vrs].tolist()
+        return self._buffer[self._real_indices(vrs)].tolist()
 
     def set_real(self, vrs, values):
-        if not self._is_real[vrs].all():
-            raise TypeError(f"{self.instance_name}: a value reference in {vrs} is not a Real")
-        self._buffer[vrs] = values
+        self._buffer[self._real_indices(vrs)] = values
+
+    def _real_indices(self, vrs):
+        """vrs as an index array into the buffer, checked to name Reals; a master passes the
+        same few lists every step, so each distinct list is converted and checked once."""
+        key = tuple(vrs)
+        indices = self._indices_of.get(key)
+        if indices is None:
+            indices = np.asarray(key, dtype=np.intp)
+            if not self._is_real[indices].all():
+                raise TypeError(f"{self.instance_name}: a value reference in {vrs} is not a Real")
+            if len(self._indices_of) < MAX_REMEMBERED_LISTS:
+                self._indices_of[key] = indices
+        return indices
 
     # ------------------------------------------------------------------ error protocol
     #: what a failing initialise() or step() may raise; anything else is a programming error

@@ -52,16 +52,16 @@ class PlantModel:
         return qdd
 
     def rk4_step(self, x: np.ndarray, F: np.ndarray, h: float, qdd: np.ndarray | None = None):
-        """One classical RK4 step of length h [s] on the state x = [q, qd] (..., 32) -> (..., 32).
-        qdd: the acceleration at x under F when the caller already has it (stage 1)."""
-        slopes = np.empty((4,) + x.shape)  # [qd, qdd] (..., 32) at the four stages
+        """One classical RK4 step of length h [s] on the state x = [q, qd] (2, ..., 16) ->
+        (2, ..., 16). qdd: the acceleration at x under F when the caller already has it."""
+        slopes = np.empty((4,) + x.shape)  # [qd, qdd] (2, ..., 16) at the four stages
         stage = x
-        for i, advance in enumerate(_RK4_NODES):
-            slopes[i, ..., :N_Q] = stage[..., N_Q:]
-            slopes[i, ..., N_Q:] = (qdd if i == 0 and qdd is not None
-                                    else self.acceleration(stage[..., :N_Q], stage[..., N_Q:], F))
-            if advance:
-                stage = x + (advance * h) * slopes[i]
+        for slope, node in zip(slopes, _RK4_NODES):
+            slope[0] = stage[1]
+            slope[1] = self.acceleration(stage[0], stage[1], F) if qdd is None else qdd
+            qdd = None
+            if node:
+                stage = x + (node * h) * slope
         return x + (h / 6.0) * (_RK4_WEIGHTS @ slopes.reshape(4, -1)).reshape(x.shape)
 
     def advance(self, q, qd, F, T: float, h_max: float = DEFAULT_H_MAX, qdd=None):
@@ -70,15 +70,13 @@ class PlantModel:
         Returns (q, qd). Raises NonFiniteStateError when the state stops being finite."""
         n = substeps(T, h_max)
         h = T / n
-        if np.shape(q) != np.shape(qd):
-            q, qd = np.broadcast_arrays(q, qd)
-        x = np.concatenate([q, qd], axis=-1)
+        x = np.array(np.broadcast_arrays(q, qd) if np.shape(q) != np.shape(qd) else [q, qd], dtype=float)
         with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
             for i in range(n):
                 x = self.rk4_step(x, F, h, qdd if i == 0 else None)
         if not np.all(np.isfinite(x)):
             raise NonFiniteStateError("the state is no longer finite")
-        return x[..., :N_Q], x[..., N_Q:]
+        return x[0], x[1]
 
     def initial_state(self, q0: np.ndarray, qd0: np.ndarray):
         """The state the integration starts from: in rigid mode xi = xi' = 0."""
