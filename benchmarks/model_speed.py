@@ -5,8 +5,9 @@ per partition() (a batch of 61 configurations), the wall time of PlantModel.adva
 5 s at T = 1 ms with the default internal step (4 RK4 substeps, 80,000 evaluations of qdd),
 and, when fmus/plant builds, the wall time of the plant FMU driven through fmpy for the same
 5 s with F held, exchanging values as the master does (ctypes arrays made once; FMPy's
-getReal builds them on every call, about 20 us for the 81 outputs). The wall times are the
-median of REPEAT runs (the machine is shared). Run from the repository root:
+getReal builds them on every call, about 20 us for the 81 outputs). The times are medians
+of REPEAT runs, wall and process CPU (the machine is shared: CPU time is the steadier
+figure when other work competes for the cores). Run from the repository root:
 .venv/bin/python benchmarks/model_speed.py [REPEAT]
 """
 from __future__ import annotations
@@ -58,17 +59,18 @@ def model_costs(robot: Robot, plant: PlantModel) -> None:
     print(f"partition (61)  {microseconds(lambda: partition(robot, q[:6], qd[:6]), 200):8.1f} us")
 
 
-def plant_wall_time(plant: PlantModel) -> float:
-    """PlantModel.advance over DURATION at STEP with the default h_max [s of wall time]."""
+def plant_wall_time(plant: PlantModel) -> tuple[float, float]:
+    """PlantModel.advance over DURATION at STEP with the default h_max: (wall, CPU) [s]."""
     q, qd = paper_initial_state()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(round(DURATION / STEP)):
         q, qd = plant.advance(q, qd, F_HELD, STEP)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, time.process_time() - cpu
 
 
-def fmu_wall_time() -> float | None:
-    """The plant FMU through fmpy's FMU2Slave over DURATION at STEP [s], None if it does not build."""
+def fmu_wall_time() -> tuple[float, float] | None:
+    """The plant FMU through fmpy's FMU2Slave over DURATION at STEP: (wall, CPU) [s] (the FMU
+    runs in this process), None if it does not build."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     from master.build import build_fmus
@@ -93,19 +95,21 @@ def fmu_wall_time() -> float | None:
         refs_array = (ctypes.c_uint * len(outputs))(*outputs)
         values = np.zeros(len(outputs))
         values_pointer = values.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         for k in range(round(DURATION / STEP)):
             slave.doStep(currentCommunicationPoint=k * STEP, communicationStepSize=STEP)
             slave.fmi2GetReal(slave.component, refs_array, len(outputs), values_pointer)
-        elapsed = time.perf_counter() - start
+        elapsed = time.perf_counter() - start, time.process_time() - cpu
         slave.terminate()
         slave.freeInstance()
         return elapsed
 
 
 def median_of(runs: list) -> str:
-    """'median s (run, run, ...)' of wall times [s]."""
-    return f"{statistics.median(runs):.2f} s wall (runs: {', '.join(f'{r:.2f}' for r in runs)})"
+    """The medians of the wall and CPU times [s] of (wall, CPU) runs, and the wall times."""
+    wall, cpu = zip(*runs)
+    return (f"{statistics.median(wall):.2f} s wall, {statistics.median(cpu):.2f} s CPU "
+            f"(wall of each run: {', '.join(f'{r:.2f}' for r in wall)})")
 
 
 def main(repeat: int = 3) -> None:

@@ -1,6 +1,6 @@
 """Work of the tracker per sample, in microseconds: the numpy law (`TrackingLaw.step`) and the
 tracker FMU through FMPy (doStep alone, and a whole sample: set the 27 inputs, doStep, get the
-22 outputs). Usage: python benchmarks/tracker_step.py [samples]"""
+22 outputs), medians per sample. Usage: python benchmarks/tracker_step.py [samples]"""
 import os
 import sys
 import tempfile
@@ -28,11 +28,15 @@ def sample_inputs():
 
 
 def per_sample_us(function, n):
+    """Median over n calls of function(k) [us] (the machine is shared: the mean carries the
+    other engineers' load)."""
     function(0)
-    start = time.perf_counter()
+    times = np.empty(n)
     for k in range(n):
+        start = time.perf_counter()
         function(k)
-    return (time.perf_counter() - start) / n * 1e6
+        times[k] = time.perf_counter() - start
+    return float(np.median(times)) * 1e6
 
 
 def main(n=2000, T=1e-3):
