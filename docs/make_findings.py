@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,6 @@ class Run:
     stop: float | None = None
     sets: tuple[str, ...] = ()
     options: tuple[str, ...] = ()
-    plots: tuple[str, ...] = field(default=())
 
     def command(self, out: Path) -> list[str]:
         args = [str(REPO / ".venv/bin/master"), "run", str(REPO / "build/ssp" / f"{self.scenario}.ssp"),
@@ -41,22 +41,16 @@ class Run:
             args += ["--stop", repr(self.stop)]
         for assignment in self.sets:
             args += ["--set", assignment]
-        for pattern in self.plots:
-            args += ["--plot", pattern]
         return args
 
 
 SCENARIO_RUNS = [
-    Run("docking_case1", "docking_case1", "final scheme, case 1, T = 1 ms",
-        plots=("tracker.e", "plant.u_tip", "tracker.F[1]", "tracker.F[3]", "tracker.F[6]")),
-    Run("docking_case2", "docking_case2", "final scheme, case 2, T = 1 ms",
-        plots=("tracker.e", "plant.u_tip", "tracker.F[1]", "tracker.F[3]", "tracker.F[6]",
-               "lqr.Q_er[8]", "lqr.Q_ee[8]", "plant.q[3]", "plant.q[4]", "plant.q[5]")),
+    Run("docking_case1", "docking_case1", "final scheme, case 1, T = 1 ms"),
+    Run("docking_case2", "docking_case2", "final scheme, case 2, T = 1 ms"),
     Run("docking_paper_T", "docking_paper_T", "docking_case2 at the paper's T = 1 ms"),
-    Run("bursting", "bursting", "original law, rigid plant, T = 2 ms", plots=("tracker.F[1]",)),
+    Run("bursting", "bursting", "original law, rigid plant, T = 2 ms"),
     Run("bursting_1ms", "bursting", "original law, rigid plant, T = 1 ms", options=("--step", "1e-3")),
-    Run("bursting_fine", "bursting", "original law, rigid plant, T = 0.1 ms", options=("--step", "1e-4"),
-        plots=("tracker.F[1]",)),
+    Run("bursting_fine", "bursting", "original law, rigid plant, T = 0.1 ms", options=("--step", "1e-4")),
     Run("bursting_modified", "bursting", "modified law, eps_sat = 0.04 = delta_i T, rigid plant, T = 2 ms",
         sets=("tracker.algorithm=2", "tracker.eps_sat=0.04")),
     Run("bursting_modified_narrow", "bursting", "modified law, eps_sat = 0.02, rigid plant, T = 2 ms",
@@ -153,11 +147,33 @@ def loop_gain_table() -> str:
 
 
 def map_table(out: Path) -> str:
-    """The stability map written by `master map` into out/map (stability_map.json)."""
+    """The stability map that `master map` wrote into out/map, as a table."""
     path = out / "map" / "stability_map.json"
     if not path.is_file():
-        return "(not run: `master map build/ssp/docking_case2.ssp --out results/findings/map`)"
-    return "See results/findings/map/stability_map.json:\n\n```\n" + path.read_text() + "\n```"
+        return "(not run)"
+    data = json.loads(path.read_text())
+    lines = ["| variant | what | largest T that docks [ms] | smallest T that fails [ms] | the failing run | runs |",
+             "|---|---|---|---|---|---|"]
+    for entry in data["variants"]:
+        lo, hi = entry.get("largest_docking_T_s"), entry.get("smallest_failing_T_s")
+        lines.append(f"| `{entry['variant']}` | {entry.get('description', '')} | "
+                     f"{_number(lo * 1e3 if lo else None, 4)} | {_number(hi * 1e3 if hi else None, 4)} | "
+                     f"{entry.get('failing_run') or '-'} | {entry.get('runs')} |")
+    return "\n".join(lines)
+
+
+def draw_figures(out: Path) -> None:
+    """The paper-like figures (master report) and the map's figure, into docs/figures."""
+    figures = REPO / "docs" / "figures"
+    subprocess.run([str(REPO / ".venv/bin/master"), "report", str(out / "docking_case1"),
+                    str(out / "docking_case2"), "--bursting", str(out / "bursting"),
+                    str(out / "bursting_fine"), "--out", str(figures)], check=True)
+    shutil.copyfile(out / "map" / "stability_map.png", figures / "stability_map.png")
+
+
+def run_map(out: Path, workers: int) -> None:
+    subprocess.run([str(REPO / ".venv/bin/master"), "map", str(REPO / "build/ssp/docking_case2.ssp"),
+                    "--workers", str(workers), "--out", str(out / "map"), "--quiet"], check=True)
 
 
 def main(argv=None) -> int:
@@ -173,6 +189,8 @@ def main(argv=None) -> int:
         with ThreadPoolExecutor(arguments.jobs) as pool:
             for done, _ in enumerate(pool.map(lambda r: execute(r, out), runs), start=1):
                 print(f"{done}/{len(runs)} runs done", file=sys.stderr)
+        run_map(out, arguments.jobs)
+    draw_figures(out)
     template = (REPO / "docs" / "findings.template.md").read_text()
     text = (template.replace("{{SCENARIOS}}", table(SCENARIO_RUNS, out))
             .replace("{{STUDIES}}", table(STUDY_RUNS, out))
