@@ -162,7 +162,7 @@ def riccati_residual(Ahat, Bhat, Q, R, Khat):
 
 def relative_residual(residual, Khat) -> float:
     """||Res||_F / ||Khat||_F."""
-    return float(np.linalg.norm(residual) / np.linalg.norm(Khat))
+    return float(np.sqrt(np.vdot(residual, residual) / np.vdot(Khat, Khat)))
 
 
 def solve_stein(Acl, W):
@@ -261,8 +261,10 @@ class Collocation:
     def __init__(self, robot: Robot):
         arms = robot.arms
         self._sensor_inverse = [np.linalg.inv(arm.Phi_st) for arm in arms]   # (5, 5) each
-        self._actuator_inverse = [np.linalg.inv(arm.ddPhi_st.T) for arm in arms]
-        self._joint_slope = [arm.dPhi_L for arm in arms]                    # Phi_i'(L_i)
+        inverse = scipy.linalg.block_diag(*[np.linalg.inv(arm.ddPhi_st.T) for arm in arms])
+        slopes = scipy.linalg.block_diag(*[arm.dPhi_L[:, None] for arm in arms])  # Phi_i'(L_i)
+        self._actuator_inverse = inverse                  # (10, 10): G_1^-1, G_2^-1
+        self._joint_load = inverse @ slopes               # (10, 2): G_i^-1 Phi_i'(L_i)
 
     def modal_state(self, w1, w2, w1d, w2d) -> np.ndarray:
         """x = [xi1, xi2, xi1', xi2'] (20,) from the readings w_i = Phi_st,i xi_i (5,) [m]
@@ -273,9 +275,7 @@ class Collocation:
     def moments(self, Q_e, M_joint) -> np.ndarray:
         """tau (10,) [N m] with G_i tau_i = Q_e,i + Phi_i'(L_i) M_{i+1}: Q_e (10,), M_joint =
         [M2, M3] [N m] the tracker's joint torques."""
-        return np.concatenate([
-            inverse @ (Q_e[5 * i:5 * i + 5] + slope * M_joint[i])
-            for i, (inverse, slope) in enumerate(zip(self._actuator_inverse, self._joint_slope))])
+        return self._actuator_inverse @ Q_e + self._joint_load @ M_joint
 
 
 # ---------------------------------------------------------------------------- the controller
