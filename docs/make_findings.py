@@ -9,6 +9,7 @@ share a process); --skip-runs rewrites the document from the summaries already t
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import shutil
 import subprocess
@@ -134,6 +135,34 @@ def table(runs: list[Run], out: Path) -> str:
     return "\n".join(lines)
 
 
+def burst_mean_table(out: Path) -> str:
+    """In every burst window of the 2 ms run's Fx: the alternation's amplitude and the window
+    mean against the fine-step run's mean over the same window (the paper: "its mean value is
+    close to the results of the corresponding continuous-time system")."""
+    starts = summary(out, SCENARIO_RUNS[3])["metrics"]["bursts"]["starts"].get("tracker.F[1]", [])
+    coarse, fine = _series(out / "bursting", "tracker.F[1]"), _series(out / "bursting_fine", "tracker.F[1]")
+    lines = ["| window [s] | alternation amplitude [N] | mean at 2 ms [N] | mean at 0.1 ms [N] | difference / amplitude |",
+             "|---|---|---|---|---|"]
+    for start in starts:
+        (tc, fc), (tf, ff) = coarse, fine
+        inside_c, inside_f = (tc > start) & (tc <= start + 0.1), (tf > start) & (tf <= start + 0.1)
+        amplitude = np.abs(np.diff(fc[inside_c], 2)).max() / 4.0
+        mean_c, mean_f = fc[inside_c].mean(), ff[inside_f].mean()
+        lines.append(f"| {start:.1f}-{start + 0.1:.1f} | {amplitude:.3g} | {mean_c:.4g} | {mean_f:.4g} | "
+                     f"{abs(mean_c - mean_f) / amplitude:.2g} |")
+    return "\n".join(lines)
+
+
+def _series(run_dir: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(times, values) of one column of a run's results.csv."""
+    with open(run_dir / "results.csv", newline="") as handle:
+        reader = csv.reader(handle)
+        header = next(reader)
+        index = header.index(name)
+        rows = [(float(row[0]), float(row[index])) for row in reader]
+    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+
+
 def loop_gain_table() -> str:
     """rho of the tip-acceleration loop at Eq. (67) against the initial deflection."""
     from fsr.analysis import start_loop_gain
@@ -195,7 +224,8 @@ def main(argv=None) -> int:
     text = (template.replace("{{SCENARIOS}}", table(SCENARIO_RUNS, out))
             .replace("{{STUDIES}}", table(STUDY_RUNS, out))
             .replace("{{LOOP_GAIN}}", loop_gain_table())
-            .replace("{{MAP}}", map_table(out)))
+            .replace("{{MAP}}", map_table(out))
+            .replace("{{BURST_MEANS}}", burst_mean_table(out)))
     (REPO / "docs" / "findings.md").write_text(text)
     print(REPO / "docs" / "findings.md")
     return 0
