@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .robot import N_Q, N_RIGID, Robot
+from .robot import N_RIGID, Robot
 
 DEFAULT_H_MAX = 2.5e-4  # [s]
 #: RK4 (Butcher tableau): stage i + 1 is evaluated at x + _RK4_NODES[i] h slope_i; the step
@@ -70,7 +70,9 @@ class PlantModel:
         Returns (q, qd). Raises NonFiniteStateError when the state stops being finite."""
         n = substeps(T, h_max)
         h = T / n
-        x = np.array(np.broadcast_arrays(q, qd) if np.shape(q) != np.shape(qd) else [q, qd], dtype=float)
+        if np.shape(q) != np.shape(qd):
+            q, qd = np.broadcast_arrays(q, qd)
+        x = np.array([q, qd], dtype=float)
         with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
             for i in range(n):
                 x = self.rk4_step(x, F, h, qdd if i == 0 else None)

@@ -95,6 +95,20 @@ def features(q_r: np.ndarray, qd_r: np.ndarray, qdd_r: np.ndarray) -> np.ndarray
     return (p[..., :, None] * phi[..., None, :]).reshape(p.shape[:-1] + (-1,))
 
 
+def _fit(features_of_group: np.ndarray, targets: np.ndarray, names) -> np.ndarray:
+    """Least-squares coefficients c (features, entries) of one group, those below
+    STRUCTURAL_ZERO of the largest set to zero; raises DesignModelFitError unless they
+    reproduce the targets (samples, entries) to FIT_TOLERANCE."""
+    coefficients = np.linalg.lstsq(features_of_group, targets, rcond=None)[0]
+    coefficients[np.abs(coefficients) <= STRUCTURAL_ZERO * np.abs(coefficients).max()] = 0.0
+    misfit = np.linalg.norm(features_of_group @ coefficients - targets) / np.linalg.norm(targets)
+    if not misfit < FIT_TOLERANCE:
+        raise DesignModelFitError(
+            f"design-model blocks {names}: trigonometric fit misfit {misfit:.2e} "
+            f"> {FIT_TOLERANCE:.0e}; the model's structure has changed")
+    return coefficients
+
+
 @dataclass(frozen=True)
 class _Field:
     name: str
@@ -125,14 +139,7 @@ class DesignModel:
             columns = slice(feature_start, feature_start + count * _N_TRIG)
             targets = np.stack([np.concatenate([getattr(p, f).ravel() for f in names])
                                 for p in parts])
-            coefficients = np.linalg.lstsq(all_features[:, columns], targets, rcond=None)[0]
-            coefficients[np.abs(coefficients) <= STRUCTURAL_ZERO * np.abs(coefficients).max()] = 0.0
-            misfit = (np.linalg.norm(all_features[:, columns] @ coefficients - targets)
-                      / np.linalg.norm(targets))
-            if not misfit < FIT_TOLERANCE:
-                raise DesignModelFitError(
-                    f"design-model blocks {names}: trigonometric fit misfit {misfit:.2e} "
-                    f"> {FIT_TOLERANCE:.0e}; the model's structure has changed")
+            coefficients = _fit(all_features[:, columns], targets, names)
             feature, entry = np.nonzero(coefficients)
             terms.append((feature + columns.start, entry + entry_start, coefficients[feature, entry]))
             for f in names:
@@ -141,7 +148,9 @@ class DesignModel:
                 self._fields.append(_Field(f, shape, slice(entry_start, entry_start + size)))
                 entry_start += size
             feature_start = columns.stop
-        self._term_feature, self._term_entry, self._term_coefficient = map(np.concatenate, zip(*terms))
+        # term t adds c_t f[_term_feature[t]] to entry _term_entry[t]
+        self._term_feature, self._term_entry, self._term_coefficient = (
+            np.concatenate(column) for column in zip(*terms))
         self._n_entries = entry_start
         self._K = parts[0].K
 
