@@ -24,12 +24,16 @@ It is the only module of ``fsr`` that knows FMI; the model modules never import 
 """
 from __future__ import annotations
 
+from dataclasses import fields
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
+from .robot import Robot, RobotParameters
+
+ROBOT_PARAMETER_UNITS = {"m": "kg", "L": "m", "I": "kg m^2", "E": "N m^2"}  # by first letter
 CAPACITY = 2048  # value references per FMU; far above what any FMU here declares
 MAX_REMEMBERED_LISTS = 64  # distinct value-reference lists of get_real/set_real kept converted
 
@@ -80,6 +84,20 @@ class ArraySlave(Fmi2Slave):
             description=description, getter=_element_getter(self._buffer, vr),
             setter=_element_setter(self._buffer, vr)))
         return view
+
+    def robot_parameters(self, role: str) -> None:
+        """Declare the robot parameters m0 .. EI2 of Eq. (65) (defaults: the paper's) as Real
+        parameters; `role` says whose robot they describe (the plant, a design model)."""
+        defaults = RobotParameters()
+        self._robot_parameters = {
+            f.name: self.real_scalar(f.name, Fmi2Causality.parameter,
+                                     f"{role} {f.name} [{ROBOT_PARAMETER_UNITS[f.name[0]]}], Eq. (65)",
+                                     start=getattr(defaults, f.name))
+            for f in fields(RobotParameters)}
+
+    def robot(self) -> Robot:
+        """The Robot of the declared parameters; ModelParameterError names a bad one."""
+        return Robot(RobotParameters(**{name: float(view[0]) for name, view in self._robot_parameters.items()}))
 
     def integer_parameter(self, name: str, start: int, description: str) -> None:
         """Declare a fixed Integer parameter stored as attribute `name`."""

@@ -6,17 +6,14 @@ its outputs over [t_k, t_k+1) (outputs depend on every input: FEEDTHROUGH).
 The joint torques of the tracker are the inputs `M2` and `M3` [N m] (F[5], F[6] of the
 tracker): they load the elastic coordinates with -Phi_i'(L_i) M_{i+1}, which tau accounts for.
 """
-from dataclasses import fields
 
 import numpy as np
 from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
-from fsr.robot import Robot, RobotParameters
 from fsr.vibration import COMPENSATIONS, DESIGN_MODELS, STATE_SOURCES, LqrSettings, VibrationController
 
 _IN, _OUT, _PAR = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
-_UNITS = {"m": "kg", "L": "m", "I": "kg m^2", "E": "N m^2"}
 
 
 def _choices(table: dict) -> str:
@@ -67,12 +64,7 @@ class Lqr(ArraySlave):
         self.weights["gain_update_period"] = self.real_scalar(
             "gain_update_period", _PAR, "time between gain updates, 0 = every sample (s)",
             start=defaults.gain_update_period)
-        robot_defaults = RobotParameters()
-        self.robot_parameters = {
-            f.name: self.real_scalar(f.name, _PAR, f"design-model robot parameter {f.name}, "
-                                     f"Eq. (65) ({_UNITS[f.name[0]]})",
-                                     start=getattr(robot_defaults, f.name))
-            for f in fields(RobotParameters)}
+        self.robot_parameters("design-model robot parameter")
         self.controller: VibrationController | None = None
 
     def settings(self) -> LqrSettings:
@@ -82,8 +74,7 @@ class Lqr(ArraySlave):
             **{name: float(view[0]) for name, view in self.weights.items()})
 
     def initialise(self):
-        robot = Robot(RobotParameters(
-            **{name: float(view[0]) for name, view in self.robot_parameters.items()}))
+        robot = self.robot()
         self.controller = VibrationController(robot, self.settings())
 
     def step(self, current_time, step_size):

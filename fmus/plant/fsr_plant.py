@@ -13,12 +13,11 @@ from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
 from fsr.plant import DEFAULT_H_MAX, NonFiniteStateError, PlantModel
-from fsr.robot import N_Q, N_RIGID, XI1, XI2, Robot, RobotParameters, paper_initial_state
+from fsr.robot import N_Q, N_RIGID, XI1, XI2, paper_initial_state
 
 PARAMETER = Fmi2Causality.parameter
 INPUT = Fmi2Causality.input
 OUTPUT = Fmi2Causality.output
-ROBOT_UNITS = {"m": "kg", "L": "m", "I": "kg m^2", "E": "N m^2"}
 Q_UNITS = "x0, y0 [m]; th0..th3 [rad]; xi1, xi2 [1]"
 
 
@@ -31,11 +30,7 @@ class Plant(ArraySlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        defaults = RobotParameters()
-        self.robot_parameters = {
-            name: self.real_scalar(name, PARAMETER, f"robot parameter {name} [{ROBOT_UNITS[name[0]]}], Eq. (65)",
-                                   start=getattr(defaults, name))
-            for name in RobotParameters.__dataclass_fields__}
+        self.robot_parameters("robot parameter")
         q0, qd0 = paper_initial_state()
         self.q0 = self.real_vector("q0", N_Q, PARAMETER, f"initial q, Eq. (67): {Q_UNITS}", start=q0)
         self.qd0 = self.real_vector("qd0", N_Q, PARAMETER, "initial qd [m/s, rad/s, 1/s]", start=qd0)
@@ -68,7 +63,7 @@ class Plant(ArraySlave):
             raise ValueError(f"h_max = {self.h_max[0]}: must be finite and > 0")
         if not (np.all(np.isfinite(self.q0)) and np.all(np.isfinite(self.qd0))):
             raise ValueError("q0 and qd0 must be finite")
-        robot = Robot(RobotParameters(**{k: float(v[0]) for k, v in self.robot_parameters.items()}))
+        robot = self.robot()
         self.model = PlantModel(robot, rigid=bool(self.rigid), damping=float(self.damping[0]))
         self._publish(*self.model.initial_state(self.q0, self.qd0))
 

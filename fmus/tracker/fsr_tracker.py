@@ -11,13 +11,12 @@ from pythonfmu import Fmi2Causality
 
 from fsr.filters import FirstOrderLowPass
 from fsr.fmi_support import ArraySlave
-from fsr.robot import N_RIGID, Robot, RobotParameters
+from fsr.robot import N_RIGID
 from fsr.tracking import PAPER_DTHETA, TrackerSettings, TrackingLaw, Measurement
 
 PARAMETER = Fmi2Causality.parameter
 INPUT = Fmi2Causality.input
 OUTPUT = Fmi2Causality.output
-ROBOT_UNITS = {"m": "kg", "L": "m", "I": "kg m^2", "E": "N m^2"}
 DEFAULTS = TrackerSettings()
 SCALARS = {  # name: description (with units)
     "beta": "beta of Eqs. (26b)/(36b) [1/s]",
@@ -55,11 +54,7 @@ class Tracker(ArraySlave):
         self.tip_acceleration_tau = self.real_scalar(
             "tip_acceleration_tau", PARAMETER, "time constant of a first-order low-pass on the measured tip "
             "acceleration [s] (0: none); see fsr.filters", start=0.0)
-        defaults = RobotParameters()
-        self.robot_parameters = {
-            name: self.real_scalar(name, PARAMETER, f"design model {name} [{ROBOT_UNITS[name[0]]}], Eq. (65)",
-                                   start=getattr(defaults, name))
-            for name in RobotParameters.__dataclass_fields__}
+        self.robot_parameters("design model")
         self.yt = self.real_vector("yt", 3, INPUT, "target pose x_t, y_t [m], theta_t [rad]")
         self.ytd = self.real_vector("ytd", 3, INPUT, "target rate [m/s, m/s, rad/s]")
         self.ytdd = self.real_vector("ytdd", 3, INPUT, "target acceleration [m/s^2, m/s^2, rad/s^2]")
@@ -79,7 +74,7 @@ class Tracker(ArraySlave):
         self.law = None
 
     def initialise(self):
-        robot = Robot(RobotParameters(**{k: float(v[0]) for k, v in self.robot_parameters.items()}))
+        robot = self.robot()
         settings = TrackerSettings(
             algorithm=self.algorithm, case=self.case,
             delta_i=tuple(self.delta_i), dtheta=tuple(float(d[0]) for d in self.dtheta),
