@@ -2,7 +2,9 @@
 
 Replays 300 samples (T = 1 ms) of the LQR on the plant from Eq. (67) and times each part of
 fsr.vibration (design model, discretisation, Riccati, gain, compensation and moments), the
-whole VibrationController.step, and the FMU's doStep through FMPy. Prints microseconds per
+whole VibrationController.step, and the FMU's doStep through FMPy; then replays the first
+0.5 s of the docking scenario (the robot manoeuvring: the design point moves every sample)
+through VibrationController.step. Prints microseconds per
 sample (median) and the machine. Run: .venv/bin/python benchmarks/lqr_step.py [--threads N]
 (--threads sets OPENBLAS_NUM_THREADS for a child run; small matrices are much faster on one).
 """
@@ -95,6 +97,7 @@ def measure():
         slave.terminate()
         slave.freeInstance()
 
+    parts["step(), docking"] = docking_replay(robot, controller.design)
     print(f"machine: {platform.node()} {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores, {_cpu_model()}; python {platform.python_version()}, "
           f"numpy {np.__version__}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
@@ -102,6 +105,44 @@ def measure():
           "gains every sample; median [mean] microseconds per sample")
     for name, values in parts.items():
         print(f"  {name:16s} {1e6 * np.median(values):8.1f}  [{1e6 * np.mean(values):8.1f}]")
+
+
+def docking_replay(robot, design) -> list[float]:
+    """Seconds per VibrationController.step on the samples of docking_paper_T's first 0.5 s:
+    the plant state of the row at t_k with the tracker commands computed at t_k (held in the
+    row at t_k+1, docs/master.md)."""
+    import csv
+
+    import numpy as np
+
+    from fsr import vibration as vib
+    from master.build import build_fmus, repository_root
+    from master.cli import main as master
+    from master.pack import pack_scenario
+
+    repo = repository_root()
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        build_fmus(repo, folder / "fmus")
+        archive = pack_scenario(repo / "ssp" / "docking_paper_T", folder / "fmus", folder / "docking.ssp")
+        master(["run", str(archive), "--stop", "0.5", "--quiet", "--out", str(folder / "run"),
+                "--output", "plant.q*", "--output", "tracker.u_r", "--output", "tracker.F"])
+        with open(folder / "run" / "results.csv", newline="") as handle:
+            rows = list(csv.DictReader(handle))
+
+    def vector(row, name, n):
+        return np.array([float(row[f"{name}[{i}]"]) for i in range(1, n + 1)])
+
+    controller = vib.VibrationController(robot, vib.LqrSettings(state_source=1), design=design)
+    seconds = []
+    for k, (row, held) in enumerate(zip(rows[:-1], rows[1:])):
+        t0 = time.perf_counter()
+        controller.step(float(row["time"]), T, vector(row, "plant.q", 16), vector(row, "plant.qd", 16),
+                        vector(row, "plant.qdd", 6), vector(held, "tracker.u_r", 6),
+                        vector(held, "tracker.F", 6)[4:6])
+        if k:
+            seconds.append(time.perf_counter() - t0)
+    return seconds
 
 
 def _cpu_model() -> str:

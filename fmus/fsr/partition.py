@@ -66,10 +66,18 @@ class Partition:
         """d_e = M_re xi'' + C_re xi' + (K_M^e + K_C^e) xi, Eq. (61)/(B3). (r,)."""
         return self.M_re @ xi_dd + self.C_re @ xi_d + (self.K_Me + self.K_Ce) @ xi
 
+    def _coupling(self) -> np.ndarray:
+        """M_re^T M_r^-1 (e, r), the factor of every correction in Eq. (63)."""
+        return np.linalg.solve(self.M_r, self.M_re).T  # M_r is symmetric
+
+    def modified_mass(self) -> np.ndarray:
+        """M_e* = M_e - M_re^T M_r^-1 M_re, Eq. (63a), alone (design model Eq. 64). (e, e)."""
+        return self.M_e - self._coupling() @ self.M_re
+
     def modified(self):
         """(M_e*, C_e*, K_e*) of Eq. (63): the elastic model once Eq. (59) compensates d_r
         and the rigid loop follows Eq. (35). Each (e, e)."""
-        coupling = self.M_re.T @ np.linalg.inv(self.M_r)
+        coupling = self._coupling()
         return (self.M_e - coupling @ self.M_re,
                 self.C_e - coupling @ self.C_re,
                 self.K_e - coupling @ (self.K_Me + self.K_Ce))

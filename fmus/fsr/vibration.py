@@ -116,10 +116,9 @@ def design_matrices(blocks: Partition, design_model: int):
     """(M, C, K_d) (each (10, 10)) of the design model 0, 1 or 2 (DESIGN_MODELS)."""
     if design_model == 0:
         return blocks.M_e, blocks.C_e, blocks.K_e
-    M_star, C_star, K_star = blocks.modified()
     if design_model == 1:
-        return M_star, blocks.C_e, blocks.K_e
-    return M_star, C_star, K_star
+        return blocks.modified_mass(), blocks.C_e, blocks.K_e
+    return blocks.modified()
 
 
 def state_space(M, C, K_d):
