@@ -357,13 +357,14 @@ class VibrationController:
             zero = np.zeros(N_E)
             return LqrOutput(zero, zero, zero, 0.0, 0.0)
         q_r, qd_r = q[:N_RIGID], qd[:N_RIGID]
-        blocks = self.design.blocks(q_r, qd_r, self.design_acceleration(qdd_r, u_r))
-        if self.gain_due(t, T):
-            self.update_gain(blocks, T, t)
-        x = self.elastic_state(q, qd, w1, w2, w1d, w2d)
-        Q_ee = -self._gain @ x
-        Q_er = self.compensation(blocks, qdd_r, u_r)
-        tau = self.collocation.moments(Q_er + Q_ee, M_joint)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: reported below
+            blocks = self.design.blocks(q_r, qd_r, self.design_acceleration(qdd_r, u_r))
+            if self.gain_due(t, T):
+                self.update_gain(blocks, T, t)
+            x = self.elastic_state(q, qd, w1, w2, w1d, w2d)
+            Q_ee = -self._gain @ x
+            Q_er = self.compensation(blocks, qdd_r, u_r)
+            tau = self.collocation.moments(Q_er + Q_ee, M_joint)
         if not np.all(np.isfinite(tau)):
             raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
         return LqrOutput(tau, Q_er, Q_ee, self._rho, self._residual)
