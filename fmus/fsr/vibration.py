@@ -124,7 +124,7 @@ def design_matrices(blocks: Partition, design_model: int):
 def state_space(M, C, K_d):
     """A (20, 20) [1, 1/s, 1/s^2] and B (20, 10) [1/kg-like] of Eq. (54): M^-1 K_d, M^-1 C
     and M^-1 from one LU factorisation of M (LAPACK dgesv)."""
-    _, _, solved, info = _dgesv(M, np.hstack([K_d, C, _EYE_E]))
+    _, _, solved, info = _dgesv(M, np.concatenate((K_d, C, _EYE_E), axis=1))
     if info != 0:
         raise np.linalg.LinAlgError(f"the design-model mass matrix is singular (dgesv info {info})")
     A = _A_PATTERN.copy()
@@ -146,11 +146,11 @@ def zero_order_hold(A, B, T: float):
 
 
 # ---------------------------------------------------------------------------- Riccati, gain
-def riccati_residual(Ahat, Bhat, Q, R, Khat):
+def riccati_residual(AB, Q, R, Khat):
     """Res = Ahat^T Khat Ahat - Khat - Ahat^T Khat Bhat (R + Bhat^T Khat Bhat)^-1 Bhat^T Khat
-    Ahat + Q of Eq. (57) (20, 20), with the gain (10, 20) of Eq. (56) at this Khat. The three
-    products X^T Khat Y (X, Y = Ahat, Bhat) are the blocks of one [Ahat Bhat]^T Khat [Ahat Bhat]."""
-    AB = np.hstack([Ahat, Bhat])
+    Ahat + Q of Eq. (57) (20, 20), with the gain (10, 20) of Eq. (56) at this Khat, for
+    AB = [Ahat Bhat] (20, 30). The three products X^T Khat Y (X, Y = Ahat, Bhat) are the
+    blocks of one AB^T Khat AB."""
     W = AB.T @ (Khat @ AB)
     _, _, gain, info = _dgesv(R + W[N_X:, N_X:], W[N_X:, :N_X])
     if info != 0:
@@ -211,12 +211,13 @@ class RiccatiSolver:
         self._previous: np.ndarray | None = None
 
     def solve(self, Ahat, Bhat) -> RiccatiSolution:
+        AB = np.concatenate((Ahat, Bhat), axis=1)
         for start in self._warm_starts():
-            solution = self._newton(Ahat, Bhat, start)
+            solution = self._newton(AB, start)
             if solution is not None and solution.rho < 1.0:
                 self._remember(solution.Khat)
                 return solution
-        return self._scipy(Ahat, Bhat)
+        return self._scipy(AB)
 
     def _warm_starts(self):
         """Newton's starting points, best first: the linear extrapolation of the last two
@@ -231,11 +232,13 @@ class RiccatiSolver:
     def _remember(self, Khat) -> None:
         self._previous, self._last = self._last, Khat
 
-    def _newton(self, Ahat, Bhat, Khat):
+    def _newton(self, AB, Khat):
         """Hewer's iteration in residual form: Acl = Ahat - Bhat Kgain(Khat),
-        Delta = Acl^T Delta Acl + Res(Khat), Khat <- Khat + Delta; quadratic convergence."""
+        Delta = Acl^T Delta Acl + Res(Khat), Khat <- Khat + Delta; quadratic convergence.
+        AB = [Ahat Bhat] (20, 30)."""
+        Ahat, Bhat = AB[:, :N_X], AB[:, N_X:]
         for step in range(NEWTON_STEPS + 1):
-            residual, gain = riccati_residual(Ahat, Bhat, self.Q, self.R, Khat)
+            residual, gain = riccati_residual(AB, self.Q, self.R, Khat)
             size = relative_residual(residual, Khat)
             if size < self.tolerance:
                 rho = spectral_radius(Ahat - Bhat @ gain)
@@ -248,17 +251,18 @@ class RiccatiSolver:
             Khat = Khat + delta
             Khat = 0.5 * (Khat + Khat.T)
 
-    def _scipy(self, Ahat, Bhat) -> RiccatiSolution:
+    def _scipy(self, AB) -> RiccatiSolution:
+        Ahat, Bhat = AB[:, :N_X], AB[:, N_X:]
         try:
             Khat = scipy.linalg.solve_discrete_are(Ahat, Bhat, self.Q, self.R)
         except (np.linalg.LinAlgError, ValueError) as error:
             raise LqrNumericalError(f"Riccati equation (57) unsolvable: {error}") from error
-        residual, gain = riccati_residual(Ahat, Bhat, self.Q, self.R, Khat)
+        residual, gain = riccati_residual(AB, self.Q, self.R, Khat)
         size = relative_residual(residual, Khat)
         if not np.isfinite(size):
             raise LqrNumericalError("Riccati equation (57): scipy returned a non-finite Khat")
         # scipy is the reference: accept its answer, then sharpen it by Newton when it can
-        sharpened = self._newton(Ahat, Bhat, Khat) if size >= self.tolerance else None
+        sharpened = self._newton(AB, Khat) if size >= self.tolerance else None
         if sharpened is None:
             rho = spectral_radius(Ahat - Bhat @ gain)
             sharpened = RiccatiSolution(Khat, gain, size, rho, 0, True)
