@@ -2,37 +2,19 @@
 samples and holds, and reports bad parameters at exitInitializationMode and refuses every step."""
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
 
 from fsr.robot import Robot, paper_initial_state
 from fsr.vibration import LqrSettings, VibrationController
+from tests.support.slaves import Loaded
 
 T = 1e-3
 
 
-@pytest.fixture(scope="module")
-def fmu(built_fmus, tmp_path_factory):
-    path = built_fmus["lqr"]
-    description = read_model_description(path)
-    return description, extract(path, unzipdir=tmp_path_factory.mktemp("lqr"))
-
-
-def instantiate(fmu, parameters):
-    description, folder = fmu
-    refs = {v.name: v.valueReference for v in description.modelVariables}
-    slave = FMU2Slave(guid=description.guid, unzipDirectory=folder, instanceName="lqr",
-                      modelIdentifier=description.coSimulation.modelIdentifier)
-    slave.instantiate(loggingOn=True)
-    slave.setupExperiment(startTime=0.0)
-    slave.enterInitializationMode()
-    for name, value in parameters.items():
-        if isinstance(value, int):
-            slave.setInteger([refs[name]], [value])
-        else:
-            slave.setReal([refs[name]], [value])
-    return slave, refs
+@pytest.fixture
+def fmu(built_fmus):
+    """instantiate(parameters) -> the LQR FMU in initialization mode (tests.support.slaves)."""
+    return lambda parameters: Loaded(built_fmus["lqr"], parameters, instance="lqr")
 
 
 def sample_inputs(robot, k):
@@ -48,14 +30,6 @@ def sample_inputs(robot, k):
             "w1d": arm1.Phi_st @ qd[6:11], "w2d": arm2.Phi_st @ qd[11:]}
 
 
-def set_vector(slave, refs, name, values):
-    slave.setReal([refs[f"{name}[{i + 1}]"] for i in range(len(values))], list(values))
-
-
-def get_vector(slave, refs, name, n):
-    return np.array(slave.getReal([refs[f"{name}[{i + 1}]"] for i in range(n)]))
-
-
 @pytest.mark.parametrize("parameters", [
     {},                                                   # Eq. (59) + Eq. (64), sensors
     {"compensation": 1, "design_model": 2, "state_source": 1},
@@ -65,36 +39,37 @@ def get_vector(slave, refs, name, n):
 def test_fmu_equals_numpy(fmu, parameters):
     robot = Robot()
     controller = VibrationController(robot, LqrSettings(**parameters))
-    slave, refs = instantiate(fmu, parameters)
-    slave.exitInitializationMode()
+    lqr = fmu(parameters)
+    lqr.fmu.exitInitializationMode()
     for k in range(3):
         inputs = sample_inputs(robot, k)
         for name in ("q", "qd", "qdd", "u_r", "w1", "w2", "w1d", "w2d"):
-            set_vector(slave, refs, name, inputs[name])
-        slave.setReal([refs["M2"], refs["M3"]], list(inputs["M_joint"]))
-        slave.doStep(k * T, T)
+            lqr.set(name, inputs[name])
+        lqr.set("M2", inputs["M_joint"][0])
+        lqr.set("M3", inputs["M_joint"][1])
+        lqr.fmu.doStep(k * T, T)
         expected = controller.step(k * T, T, inputs["q"], inputs["qd"], inputs["qdd"],
                                    inputs["u_r"], inputs["M_joint"], inputs["w1"],
                                    inputs["w2"], inputs["w1d"], inputs["w2d"])
         for name in ("tau", "Q_er", "Q_ee"):
-            got, want = get_vector(slave, refs, name, 10), getattr(expected, name)
+            got, want = lqr.get(name, 10), getattr(expected, name)
             assert np.allclose(got, want, rtol=1e-9, atol=1e-9 * (1 + np.abs(want).max())), name
-        assert slave.getReal([refs["rho"]])[0] == pytest.approx(expected.rho, rel=1e-12)
+        assert lqr.get("rho") == pytest.approx(expected.rho, rel=1e-12)
         if parameters.get("enabled", 1):
             assert np.abs(expected.tau).max() > 1.0 and 0.9 < expected.rho < 1.0
         else:
             assert not np.any(expected.tau)
-    slave.terminate()
-    slave.freeInstance()
+    lqr.fmu.terminate()
+    lqr.fmu.freeInstance()
 
 
 @pytest.mark.parametrize("name, value", [("r_weight", -1.0), ("design_model", 3),
                                          ("EI1", 0.0)])
 def test_bad_parameter_rejected(fmu, fmu_messages, name, value):
-    slave, _ = instantiate(fmu, {name: value})
-    slave.exitInitializationMode()  # logs the problem as an error
+    lqr = fmu({name: value})
+    lqr.fmu.exitInitializationMode()  # logs the problem as an error
     with pytest.raises(FMICallException) as raised:
-        slave.doStep(0.0, T)
+        lqr.fmu.doStep(0.0, T)
     assert raised.value.status == 2  # fmi2Discard, see fsr.fmi_support
     log = fmu_messages()
     assert f"{name} = " in log and "not initialised at t = 0 s" in log and "Traceback" not in log

@@ -29,41 +29,41 @@ def test_follows_the_numpy_model_on_the_exact_time_grid(built_fmus, tmp_path):
     model = PlantModel(robot)
     q, qd = paper_initial_state()
     with initialised(built_fmus["plant"], tmp_path) as plant:
-        assert np.array_equal(plant.vector("q", 16), q)
+        assert np.array_equal(plant.get("q", 16), q)
         for k in range(200):
-            plant.set_vector("F", F_HELD)
+            plant.set("F", F_HELD)
             plant.fmu.doStep(currentCommunicationPoint=k * T, communicationStepSize=T)
             q, qd = model.advance(q, qd, F_HELD, T, DEFAULT_H_MAX)
-        got_q, got_qd = np.array(plant.vector("q", 16)), np.array(plant.vector("qd", 16))
+        got_q, got_qd = np.array(plant.get("q", 16)), np.array(plant.get("qd", 16))
         assert np.allclose(got_q, q, rtol=0, atol=1e-9) and np.allclose(got_qd, qd, rtol=0, atol=1e-9)
         qbar, qbar_d = robot.qbar(q, qd)
-        assert np.allclose(plant.vector("ye", 3), robot.end_effector(qbar), atol=1e-9)
-        assert np.allclose(plant.vector("yed", 3), robot.jacobian_bar(qbar) @ qbar_d, atol=1e-9)
-        assert np.allclose(plant.vector("w1", 5), robot.arms[0].Phi_st @ q[XI1], atol=1e-12)
-        assert np.allclose(plant.vector("w2d", 5), robot.arms[1].Phi_st @ qd[XI2], atol=1e-9)
-        assert np.allclose(plant.vector("qdd", 16), model.acceleration(q, qd, F_HELD), rtol=1e-9, atol=1e-6)
-        assert plant.get("energy")[0] == pytest.approx(robot.energy(q, qd), rel=1e-12)
+        assert np.allclose(plant.get("ye", 3), robot.end_effector(qbar), atol=1e-9)
+        assert np.allclose(plant.get("yed", 3), robot.jacobian_bar(qbar) @ qbar_d, atol=1e-9)
+        assert np.allclose(plant.get("w1", 5), robot.arms[0].Phi_st @ q[XI1], atol=1e-12)
+        assert np.allclose(plant.get("w2d", 5), robot.arms[1].Phi_st @ qd[XI2], atol=1e-9)
+        assert np.allclose(plant.get("qdd", 16), model.acceleration(q, qd, F_HELD), rtol=1e-9, atol=1e-6)
+        assert plant.get("energy") == pytest.approx(robot.energy(q, qd), rel=1e-12)
 
 
 def test_rigid_mode_keeps_every_elastic_output_at_zero(built_fmus, tmp_path):
     with initialised(built_fmus["plant"], tmp_path, start_values={"rigid": 1}) as plant:
         for k in range(20):
-            plant.set_vector("F", F_HELD)
+            plant.set("F", F_HELD)
             plant.fmu.doStep(currentCommunicationPoint=k * T, communicationStepSize=T)
-        assert np.all(np.array(plant.vector("q", 16)[6:]) == 0)
-        assert np.all(np.array(plant.vector("u_tip", 2)) == 0)
-        assert np.abs(plant.vector("q", 2)[0]) > 0
+        assert np.all(np.array(plant.get("q", 16)[6:]) == 0)
+        assert np.all(np.array(plant.get("u_tip", 2)) == 0)
+        assert np.abs(plant.get("q", 2)[0]) > 0
 
 
 def test_a_blow_up_is_an_error_naming_the_time_and_never_nan(built_fmus, tmp_path, fmu_messages):
     with initialised(built_fmus["plant"], tmp_path) as plant:
         plant.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=T)
-        before = np.array(plant.vector("q", 16))
-        plant.set_vector("F", np.full(16, 1e200))
+        before = np.array(plant.get("q", 16))
+        plant.set("F", np.full(16, 1e200))
         with pytest.raises(FMICallException) as failure:
             plant.fmu.doStep(currentCommunicationPoint=T, communicationStepSize=T)
         assert failure.value.status >= 2  # discard or worse
-        after = np.array(plant.vector("q", 16) + plant.vector("qdd", 16) + plant.get("energy"))
+        after = np.r_[plant.get("q", 16), plant.get("qdd", 16), plant.get("energy")]
         assert np.all(np.isfinite(after)) and np.array_equal(after[:16], before)
     assert "t = 0.001 s" in fmu_messages()
 

@@ -2,48 +2,57 @@
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 
-class Slave:
-    """An initialised FMU2Slave with access by variable name."""
+class Loaded:
+    """One FMU instance, instantiated with logging on and left in initialization mode with
+    `parameters` applied (Integer or Real by the variable's type, vectors as name[1..n]);
+    the test calls fmu.exitInitializationMode() when it is ready."""
 
-    def __init__(self, fmu: FMU2Slave, description):
-        self.fmu = fmu
-        self.description = description
-        self.vr = {v.name: v.valueReference for v in description.modelVariables}
+    def __init__(self, path: Path, parameters=None, start_time=0.0, instance="it", unzip_dir=None):
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.types = {v.name: v.type for v in self.md.modelVariables}
+        unzipped = extract(str(path), unzipdir=None if unzip_dir is None else str(unzip_dir))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipped,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)
+        self.fmu.instantiate(loggingOn=True)  # FMPy prints the FMU's messages; tests read them
+        self.fmu.setupExperiment(startTime=start_time)
+        self.fmu.enterInitializationMode()
+        for name, value in (parameters or {}).items():
+            self.set(name, value)
 
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
+    @staticmethod
+    def names(name, n):
+        return [f"{name}[{i}]" for i in range(1, n + 1)]
 
-    def vector(self, name, size):
-        return self.get(*(f"{name}[{i}]" for i in range(1, size + 1)))
+    def set(self, name, value):
+        """Set a scalar variable, or the vector name[1..len(value)]."""
+        values = np.atleast_1d(value)
+        names = [name] if name in self.vr else self.names(name, values.size)
+        refs = [self.vr[n] for n in names]
+        if self.types[names[0]] == "Integer":
+            self.fmu.setInteger(refs, [int(v) for v in values])
+        else:
+            self.fmu.setReal(refs, [float(v) for v in values])
 
-    def set_vector(self, name, values):
-        self.fmu.setReal([self.vr[f"{name}[{i}]"] for i in range(1, len(values) + 1)], list(values))
+    def get(self, name, n=None):
+        """A scalar Real, or the vector name[1..n] as an array."""
+        names = [name] if n is None else self.names(name, n)
+        values = np.array(self.fmu.getReal([self.vr[k] for k in names]))
+        return values[0] if n is None else values
 
 
 @contextmanager
 def initialised(path: Path, tmp_dir: Path, instance="instance", start_values=None, start_time=0.0):
-    """Instantiate, apply start values (Real and Integer by name), initialise, yield, free."""
-    description = read_model_description(str(path))
-    unzipped = extract(str(path), unzipdir=str(tmp_dir / instance))
-    fmu = FMU2Slave(guid=description.guid, unzipDirectory=unzipped,
-                    modelIdentifier=description.coSimulation.modelIdentifier, instanceName=instance)
-    fmu.instantiate(loggingOn=True)  # FMPy prints the FMU's messages; tests read them
+    """A Loaded instance past exitInitializationMode; terminated and freed afterwards."""
+    loaded = Loaded(path, start_values, start_time, instance, unzip_dir=tmp_dir / instance)
     try:
-        slave = Slave(fmu, description)
-        fmu.setupExperiment(startTime=start_time)
-        fmu.enterInitializationMode()
-        types = {v.name: v.type for v in description.modelVariables}
-        for name, value in (start_values or {}).items():
-            if types[name] == "Integer":
-                fmu.setInteger([slave.vr[name]], [int(value)])
-            else:
-                fmu.setReal([slave.vr[name]], [float(value)])
-        fmu.exitInitializationMode()
-        yield slave
-        fmu.terminate()
+        loaded.fmu.exitInitializationMode()
+        yield loaded
+        loaded.fmu.terminate()
     finally:
-        fmu.freeInstance()
+        loaded.fmu.freeInstance()

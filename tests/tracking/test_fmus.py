@@ -4,49 +4,16 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 from fsr.robot import Robot, paper_initial_state
 from fsr.target import ConstantPose, Eq66Trajectory, PiecewiseAcceleration, measure
 from fsr.tracking import Measurement, TrackerSettings, TrackingLaw
+from tests.support.slaves import Loaded
 
 T = 1e-3
-
-
-class Loaded:
-    """One instance of an FMU through FMPy, variables by name (vectors as name[1..n])."""
-
-    def __init__(self, path, parameters=None, start_time=0.0):
-        self.md = read_model_description(str(path))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.types = {v.name: v.type for v in self.md.modelVariables}
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(str(path)),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="it")
-        self.fmu.instantiate(loggingOn=True)
-        self.fmu.setupExperiment(startTime=start_time)
-        self.fmu.enterInitializationMode()
-        for name, value in (parameters or {}).items():
-            self.set(name, value)
-
-    def names(self, name, n):
-        return [f"{name}[{i}]" for i in range(1, n + 1)]
-
-    def set(self, name, value):
-        values = np.atleast_1d(value)
-        names = [name] if name in self.vr else self.names(name, values.size)
-        refs = [self.vr[n] for n in names]
-        if self.types[names[0]] == "Integer":
-            self.fmu.setInteger(refs, [int(v) for v in values])
-        else:
-            self.fmu.setReal(refs, [float(v) for v in values])
-
-    def get(self, name, n=None):
-        names = [name] if n is None else self.names(name, n)
-        values = np.array(self.fmu.getReal([self.vr[k] for k in names]))
-        return values[0] if n is None else values
 
 
 def dependencies(path):
