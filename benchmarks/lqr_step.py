@@ -111,13 +111,10 @@ def docking_replay(robot, design) -> list[float]:
     """Seconds per VibrationController.step on the samples of docking_paper_T's first 0.5 s:
     the plant state of the row at t_k with the tracker commands computed at t_k (held in the
     row at t_k+1, docs/master.md)."""
-    import csv
-
-    import numpy as np
-
     from fsr import vibration as vib
     from master.build import build_fmus, repository_root
     from master.cli import main as master
+    from master.figures import read_run
     from master.pack import pack_scenario
 
     repo = repository_root()
@@ -127,19 +124,14 @@ def docking_replay(robot, design) -> list[float]:
         archive = pack_scenario(repo / "ssp" / "docking_paper_T", folder / "fmus", folder / "docking.ssp")
         master(["run", str(archive), "--stop", "0.5", "--quiet", "--out", str(folder / "run"),
                 "--output", "plant.q*", "--output", "tracker.u_r", "--output", "tracker.F"])
-        with open(folder / "run" / "results.csv", newline="") as handle:
-            rows = list(csv.DictReader(handle))
-
-    def vector(row, name, n):
-        return np.array([float(row[f"{name}[{i}]"]) for i in range(1, n + 1)])
-
+        run = read_run(folder / "run")
+    q, qd, qdd = run.vector("plant.q", 16), run.vector("plant.qd", 16), run.vector("plant.qdd", 6)
+    u_r, F = run.vector("tracker.u_r", 6), run.vector("tracker.F", 6)
     controller = vib.VibrationController(robot, vib.LqrSettings(state_source=1), design=design)
     seconds = []
-    for k, (row, held) in enumerate(zip(rows[:-1], rows[1:])):
+    for k in range(len(run.times) - 1):  # commands held in row k+1 were computed at t_k
         t0 = time.perf_counter()
-        controller.step(float(row["time"]), T, vector(row, "plant.q", 16), vector(row, "plant.qd", 16),
-                        vector(row, "plant.qdd", 6), vector(held, "tracker.u_r", 6),
-                        vector(held, "tracker.F", 6)[4:6])
+        controller.step(run.times[k], T, q[k], qd[k], qdd[k], u_r[k + 1], F[k + 1, 4:6])
         if k:
             seconds.append(time.perf_counter() - t0)
     return seconds

@@ -9,7 +9,6 @@ share a process); --skip-runs rewrites the document from the summaries already t
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import shutil
 import subprocess
@@ -139,28 +138,20 @@ def burst_mean_table(out: Path) -> str:
     """In every burst window of the 2 ms run's Fx: the alternation's amplitude and the window
     mean against the fine-step run's mean over the same window (the paper: "its mean value is
     close to the results of the corresponding continuous-time system")."""
-    starts = summary(out, SCENARIO_RUNS[3])["metrics"]["bursts"]["starts"].get("tracker.F[1]", [])
-    coarse, fine = _series(out / "bursting", "tracker.F[1]"), _series(out / "bursting_fine", "tracker.F[1]")
+    from master.figures import read_run
+    bursting = next(run for run in SCENARIO_RUNS if run.name == "bursting")
+    starts = summary(out, bursting)["metrics"]["bursts"]["starts"].get("tracker.F[1]", [])
+    coarse, fine = read_run(out / "bursting"), read_run(out / "bursting_fine")
     lines = ["| window [s] | alternation amplitude [N] | mean at 2 ms [N] | mean at 0.1 ms [N] | difference / amplitude |",
              "|---|---|---|---|---|"]
     for start in starts:
-        (tc, fc), (tf, ff) = coarse, fine
+        (tc, fc), (tf, ff) = (coarse.times, coarse.columns["tracker.F[1]"]), (fine.times, fine.columns["tracker.F[1]"])
         inside_c, inside_f = (tc > start) & (tc <= start + 0.1), (tf > start) & (tf <= start + 0.1)
         amplitude = np.abs(np.diff(fc[inside_c], 2)).max() / 4.0
         mean_c, mean_f = fc[inside_c].mean(), ff[inside_f].mean()
         lines.append(f"| {start:.1f}-{start + 0.1:.1f} | {amplitude:.3g} | {mean_c:.4g} | {mean_f:.4g} | "
                      f"{abs(mean_c - mean_f) / amplitude:.2g} |")
     return "\n".join(lines)
-
-
-def _series(run_dir: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """(times, values) of one column of a run's results.csv."""
-    with open(run_dir / "results.csv", newline="") as handle:
-        reader = csv.reader(handle)
-        header = next(reader)
-        index = header.index(name)
-        rows = [(float(row[0]), float(row[index])) for row in reader]
-    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
 
 
 def loop_gain_table() -> str:

@@ -54,10 +54,11 @@ def tip_acceleration_loop_gain(robot: Robot, make_law, make_lqr, t: float, T: fl
     return np.stack(columns, axis=-1)
 
 
-def start_loop_gain(xi0: float = 0.01, T: float = 1e-3, case: int = 2):
+def start_loop_gain(xi0: float = 0.01, T: float = 1e-3, case: int = 2, tip_acceleration: int = 1):
     """(L (2, 2), measured tip acceleration (2,) [m/s^2]) at the Eq. (67) configuration with
-    xi(0) = xi0 on every function, for the final scheme (modified tracker with the J_u qddot_u
-    term, LQR on Eq. 64 with the Eq. 59 compensation), the Eq. (66) target and period T [s]."""
+    xi(0) = xi0 on every function, for the final scheme (modified tracker, with the J_u qddot_u
+    term unless tip_acceleration = 0; LQR on Eq. 64 with the Eq. 59 compensation), the Eq. (66)
+    target and period T [s]."""
     robot = Robot()
     q, qd = paper_initial_state()
     q[N_RIGID:] = xi0
@@ -65,6 +66,6 @@ def start_loop_gain(xi0: float = 0.01, T: float = 1e-3, case: int = 2):
     tip_acc = robot.tip_deflections(PlantModel(robot).acceleration(q, qd, np.zeros(q.shape)))
     m = Measurement(*Eq66Trajectory()(0.0), q[:N_RIGID], qd[:N_RIGID], qbar[N_RIGID:], qbar_d[N_RIGID:], tip_acc)
     gain = tip_acceleration_loop_gain(
-        robot, lambda: TrackingLaw(robot, TrackerSettings(case=case, tip_acceleration=1)),
+        robot, lambda: TrackingLaw(robot, TrackerSettings(case=case, tip_acceleration=tip_acceleration)),
         lambda: VibrationController(robot, LqrSettings()), 0.0, T, q, qd, m)
     return gain, tip_acc

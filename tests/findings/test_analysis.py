@@ -2,25 +2,8 @@
 import numpy as np
 import pytest
 
-from fsr.analysis import start_loop_gain, tip_acceleration_loop_gain
+from fsr.analysis import start_loop_gain
 from fsr.filters import FirstOrderLowPass
-from fsr.plant import PlantModel
-from fsr.robot import Robot, paper_initial_state
-from fsr.target import Eq66Trajectory
-from fsr.tracking import Measurement, TrackerSettings, TrackingLaw
-from fsr.vibration import LqrSettings, VibrationController
-
-ROBOT = Robot()
-
-
-def _loop_gain(tip_acceleration):
-    q, qd = paper_initial_state()
-    qbar, qbar_d = ROBOT.qbar(q, qd)
-    qdd = PlantModel(ROBOT).acceleration(q, qd, np.zeros(16))
-    m = Measurement(*Eq66Trajectory()(0.0), q[:6], qd[:6], qbar[6:], qbar_d[6:], ROBOT.tip_deflections(qdd))
-    return tip_acceleration_loop_gain(
-        ROBOT, lambda: TrackingLaw(ROBOT, TrackerSettings(case=2, tip_acceleration=tip_acceleration)),
-        lambda: VibrationController(ROBOT, LqrSettings()), 0.0, 1e-3, q, qd, m)
 
 
 def test_the_measured_tip_acceleration_closes_a_loop_with_gain_above_one():
@@ -28,7 +11,6 @@ def test_the_measured_tip_acceleration_closes_a_loop_with_gain_above_one():
     gain, tip_acc = start_loop_gain(0.01)
     assert np.all(np.abs(tip_acc) > 1e4)  # xi(0) = 0.01 on every function
     assert np.abs(np.linalg.eigvals(gain)).max() == pytest.approx(1.447, rel=0.01)
-    assert np.allclose(gain, _loop_gain(1))
 
 
 def test_the_loop_gain_grows_with_the_initial_deflection():
@@ -39,7 +21,7 @@ def test_the_loop_gain_grows_with_the_initial_deflection():
 
 
 def test_without_the_term_there_is_no_loop():
-    assert np.abs(_loop_gain(0)).max() < 1e-9
+    assert np.abs(start_loop_gain(0.01, tip_acceleration=0)[0]).max() < 1e-9
 
 
 def test_low_pass_from_rest_is_the_exact_discretisation():
@@ -55,6 +37,6 @@ def test_low_pass_from_rest_is_the_exact_discretisation():
 
 def test_the_filter_moves_the_loop_eigenvalues_inside_the_unit_circle():
     """y(k) = (a I + (1 - a) L) y(k-1): stable for a = exp(-T/tau) with tau = 50 ms."""
-    L = _loop_gain(1)
+    L = start_loop_gain(0.01)[0]
     a = np.exp(-1e-3 / 0.05)
     assert np.abs(np.linalg.eigvals(a * np.eye(2) + (1 - a) * L)).max() < 1.0

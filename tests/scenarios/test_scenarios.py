@@ -1,6 +1,5 @@
 """The paper's findings, end to end: every scenario of SPEC section 5 run by `master run`
 (a subprocess, as a user runs it) and judged by its summary.json (docs/metrics.md)."""
-import csv
 import json
 import math
 import subprocess
@@ -10,17 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from master.pack import pack_scenarios
-from tests.conftest import REPO
-
+from master.figures import read_run
 EXIT_STOPPED_BY_OBSERVER, EXIT_STOPPED_BY_FMU = 4, 3
-
-
-@pytest.fixture(scope="session")
-def archives(built_fmus, tmp_path_factory) -> dict[str, Path]:
-    out = tmp_path_factory.mktemp("ssp")
-    fmu_dir = next(iter(built_fmus.values())).parent
-    return {path.stem: path for path in pack_scenarios(REPO / "ssp", fmu_dir, out)}
 
 
 @pytest.fixture(scope="session")
@@ -41,9 +31,8 @@ def run(archives, tmp_path_factory):
 
 
 def column(out: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
-    with open(out / "results.csv", newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    return np.array([float(r["time"]) for r in rows]), np.array([float(r[name]) for r in rows])
+    run = read_run(out)
+    return run.times, run.columns[name]
 
 
 @pytest.mark.parametrize("scenario", ["docking_case1", "docking_case2"])
