@@ -1,9 +1,10 @@
 """Cost of the robot model's dynamics (fsr.robot) and of the plant built on it.
 
-Prints microseconds per evaluation of M(q), h(q, qd) and qdd (one configuration, 16 dof),
-per partition() (a batch of 61 configurations), the wall time of PlantModel.advance over
-5 s at T = 1 ms with the default internal step (4 RK4 substeps, 80,000 evaluations of qdd),
-and, when fmus/plant builds, the wall time of the plant FMU driven through fmpy for the same
+Prints microseconds per evaluation of M(q), h(q, qd) and qdd (one configuration, 16 dof;
+qdd in numpy and on the compiled kernel of fsr.native), per partition() (a batch of 61
+configurations), the wall time of PlantModel.advance over 5 s at T = 1 ms with the default
+internal step (4 RK4 substeps, 80,000 evaluations of qdd), in numpy and on the kernel, and,
+when fmus/plant builds (with its kernel), the wall time of the plant FMU driven through fmpy for the same
 5 s with F held, exchanging values as the master does (ctypes arrays made once; FMPy's
 getReal builds them on every call, about 20 us for the 81 outputs). The times are medians
 of REPEAT runs, wall and process CPU (the machine is shared: CPU time is the steadier
@@ -28,6 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "fmus"), str(ROOT)]
 
+from fsr import native  # noqa: E402
 from fsr.partition import partition  # noqa: E402
 from fsr.plant import PlantModel  # noqa: E402
 from fsr.robot import Robot, paper_initial_state  # noqa: E402
@@ -50,12 +52,13 @@ def machine() -> str:
     return "\n".join([f"{versions}, nproc = {nproc}", *lscpu])
 
 
-def model_costs(robot: Robot, plant: PlantModel) -> None:
+def model_costs(robot: Robot, plants: dict[str, PlantModel]) -> None:
     q, qd = paper_initial_state()
     qd = qd + 0.1
     print(f"M(q)            {microseconds(lambda: robot.mass_matrix(q), 5000):8.1f} us")
     print(f"h(q, qd)        {microseconds(lambda: robot.velocity_term(q, qd), 5000):8.1f} us")
-    print(f"qdd (plant)     {microseconds(lambda: plant.acceleration(q, qd, F_HELD), 5000):8.1f} us")
+    for name, plant in plants.items():
+        print(f"qdd ({name:8s})  {microseconds(lambda: plant.acceleration(q, qd, F_HELD), 5000):8.1f} us")
     print(f"partition (61)  {microseconds(lambda: partition(robot, q[:6], qd[:6]), 200):8.1f} us")
 
 
@@ -115,10 +118,12 @@ def median_of(runs: list) -> str:
 def main(repeat: int = 3) -> None:
     print(machine(), "\n")
     robot = Robot()
-    plant = PlantModel(robot)
-    model_costs(robot, plant)
-    runs = [plant_wall_time(plant) for _ in range(repeat)]
-    print(f"plant, {DURATION:g} s at T = {STEP:g} s (numpy): {median_of(runs)}")
+    native.build_kernel()  # as `master build` does
+    plants = {"numpy": PlantModel(robot, compiled=False), "compiled": PlantModel(robot, compiled=True)}
+    model_costs(robot, plants)
+    for name, plant in plants.items():
+        runs = [plant_wall_time(plant) for _ in range(repeat)]
+        print(f"plant, {DURATION:g} s at T = {STEP:g} s ({name}): {median_of(runs)}")
     runs = [fmu_wall_time() for _ in range(repeat)]
     if None not in runs:
         print(f"plant FMU, {DURATION:g} s at T = {STEP:g} s (fmpy FMU2Slave): {median_of(runs)}")

@@ -5,11 +5,20 @@ FMU carries that script, the `fsr` package (the robot model and the FMU support)
 pythonfmu, so that it runs where only numpy, scipy and pythonfmu are installed. Every
 built FMU is checked with fmpy.validation.validate_fmu; a problem fails the build.
 
+Before packing, the plant's compiled kernel (`fsr.native`: Eq. (19) and its RK4 steps in C,
+generated from robot.py) is compiled into fmus/fsr/native/, so that the FMUs carry it. With
+no C compiler the FMUs are built without it and run the same model in numpy, about ten
+times slower; `build_fmus` then warns, saying why.
+
 A BuildError is a master.errors.MasterError: what fails a build is its input (a broken FMU
 script, an invalid model description), so `master build` exits with the bad-input code 2.
 """
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from fmpy.validation import validate_fmu
@@ -37,8 +46,27 @@ def fmu_sources(fmus_dir: Path) -> dict[str, Path]:
     return sources
 
 
-def build_fmus(repo_root: Path, out_dir: Path, names: list[str] | None = None) -> list[Path]:
-    """Build fmus/<name>/ into out_dir/<name>.fmu for every name (all when None)."""
+def build_kernel(fmus_dir: Path) -> str | None:
+    """Compile the plant's kernel from fmus_dir's own `fsr` package (in a child process, so
+    that the sources of that checkout are the ones traced). -> None, or why it failed."""
+    environment = {**os.environ, "PYTHONPATH": str(fmus_dir)}
+    result = subprocess.run([sys.executable, "-c", "from fsr.native import build_kernel; build_kernel()"],
+                            capture_output=True, text=True, env=environment, check=False)
+    if result.returncode == 0:
+        return None
+    last_line = (result.stderr.strip().splitlines() or ["no message"])[-1]
+    return (f"the plant's compiled kernel was not built ({last_line}); the plant FMU will run "
+            "the same model in numpy, about ten times slower")
+
+
+def warn_on_stderr(message: str) -> None:
+    print(f"master build: warning: {message}", file=sys.stderr)
+
+
+def build_fmus(repo_root: Path, out_dir: Path, names: list[str] | None = None,
+               warn: Callable[[str], None] = warn_on_stderr) -> list[Path]:
+    """Build fmus/<name>/ into out_dir/<name>.fmu for every name (all when None); what the
+    user should know (the kernel could not be compiled) goes to warn, one line."""
     fmus_dir = repo_root / "fmus"
     shared = fmus_dir / SHARED_PACKAGE
     sources = fmu_sources(fmus_dir)
@@ -47,6 +75,9 @@ def build_fmus(repo_root: Path, out_dir: Path, names: list[str] | None = None) -
         raise BuildError(f"no FMU source for {', '.join(unknown)} in {fmus_dir}")
     out_dir.mkdir(parents=True, exist_ok=True)
     built = []
+    kernel_problem = build_kernel(fmus_dir)
+    if kernel_problem:
+        warn(kernel_problem)
     for name in names or list(sources):
         target = out_dir / f"{name}.fmu"
         try:

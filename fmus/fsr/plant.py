@@ -6,6 +6,10 @@ reach about 805 rad/s (free-floating, Eq. 67 configuration), so RK4 is stable fo
 h < 2.8 / 805 = 3.5 ms, and its amplitude error per step, (w h)^6 / 144, stays below 1e-6
 for w h < 0.24, i.e. h <= 3e-4 s: that is why DEFAULT_H_MAX is 2.5e-4 s (four substeps at
 T = 1 ms). Energy conservation to 1e-8 over 2 s needs h of about 2e-5 s (see tests).
+
+One configuration at a time (the FMU's case), the steps run in the compiled kernel of
+`fsr.native` when `master build` has built it (15 times faster, same arithmetic to rounding);
+batches of configurations, or no kernel, run in numpy.
 """
 from __future__ import annotations
 
@@ -13,7 +17,8 @@ import math
 
 import numpy as np
 
-from .robot import N_RIGID, Robot
+from . import native
+from .robot import N_Q, N_RIGID, XI, Robot
 
 DEFAULT_H_MAX = 2.5e-4  # [s]
 #: RK4 (Butcher tableau): stage i + 1 is evaluated at x + _RK4_NODES[i] h slope_i; the step
@@ -32,17 +37,33 @@ class PlantModel:
     rigid: freeze the elastic coordinates at zero (only the six rigid equations, with
     xi = xi' = 0), for studies of the tracking law alone.
     damping: stiffness-proportional structural damping coefficient [s] (D = damping K).
+    compiled: use the compiled kernel for single configurations: None when it is built,
+    False never (numpy only), True always (ValueError when it is not built).
     """
 
-    def __init__(self, robot: Robot, rigid: bool = False, damping: float = 0.0):
+    def __init__(self, robot: Robot, rigid: bool = False, damping: float = 0.0,
+                 compiled: bool | None = None):
         if not (math.isfinite(damping) and damping >= 0.0):
             raise ValueError(f"damping = {damping!r}: must be a finite number >= 0")
         self.robot = robot
         self.rigid = rigid
         self.damping = damping
+        self.kernel = None if compiled is False else native.load(robot, rigid, damping)
+        if compiled and self.kernel is None:
+            raise ValueError("the compiled kernel is not built (run `master build`) or is out of date")
+        self._readings_map = _readings_map(robot)
+
+    def readings(self, q, qd, qdd) -> np.ndarray:
+        """The tip deflections u_i(L_i) (Eq. 10) and the sensor readings u_i(x_ij) (Eq. 11)
+        of q, qd and qdd (16,): rows [m, m/s, m/s^2], columns [u_1, u_2, w_1 (5), w_2 (5)]."""
+        return np.stack((q, qd, qdd)) @ self._readings_map
 
     def acceleration(self, q: np.ndarray, qd: np.ndarray, F: np.ndarray) -> np.ndarray:
         """qdd (16,) [m/s^2, rad/s^2, 1/s^2] at q, qd (16,) under F (16,) [N, N m]."""
+        if self.kernel is not None and q.ndim == qd.ndim == np.ndim(F) == 1:
+            qdd, code = self.kernel.acceleration(q, qd, F)
+            _raise_for(code)
+            return qdd
         if not self.rigid:
             return self.robot.acceleration(q, qd, F, self.damping)
         M, h = self.robot.dynamics(q, qd)
@@ -50,6 +71,12 @@ class PlantModel:
         qdd = np.zeros_like(q)
         qdd[:N_RIGID] = np.linalg.solve(M[:N_RIGID, :N_RIGID], rhs)
         return qdd
+
+    def energy(self, q: np.ndarray, qd: np.ndarray):
+        """Mechanical energy T + V [J] of the robot at q, qd (..., 16)."""
+        if self.kernel is not None and q.ndim == qd.ndim == 1:
+            return self.kernel.energy(q, qd)
+        return self.robot.energy(q, qd)
 
     def rk4_step(self, x: np.ndarray, F: np.ndarray, h: float, qdd: np.ndarray | None = None):
         """One classical RK4 step of length h [s] on the state x = [q, qd] (2, ..., 16) ->
@@ -69,6 +96,10 @@ class PlantModel:
         (..., 16). qdd: the acceleration at (q, qd) under F when known (saves one evaluation).
         Returns (q, qd). Raises NonFiniteStateError when the state stops being finite."""
         n = substeps(T, h_max)
+        if self.kernel is not None and np.ndim(q) == np.ndim(qd) == np.ndim(F) == 1:
+            q, qd, code = self.kernel.advance(q, qd, F, T, n, qdd)
+            _raise_for(code)
+            return q, qd
         h = T / n
         if np.shape(q) != np.shape(qd):
             q, qd = np.broadcast_arrays(q, qd)
@@ -87,6 +118,23 @@ class PlantModel:
             q[N_RIGID:] = 0.0
             qd[N_RIGID:] = 0.0
         return q, qd
+
+
+def _readings_map(robot: Robot) -> np.ndarray:
+    """(16, 12): q @ map = [u_1(L1), u_2(L2), u_1(x_1j) (5), u_2(x_2j) (5)]."""
+    readings = np.zeros((N_Q, 12))
+    readings[:, :2] = robot.tip_deflections(np.eye(N_Q))
+    for b, (arm, xs) in enumerate(zip(robot.arms, XI)):
+        readings[xs, 2 + 5 * b:7 + 5 * b] = arm.Phi_st.T
+    return readings
+
+
+def _raise_for(code: int) -> None:
+    """The exception of a kernel return code, as the numpy path raises it."""
+    if code == native.NOT_FINITE:
+        raise NonFiniteStateError("the state is no longer finite")
+    if code != native.OK:
+        raise np.linalg.LinAlgError("the mass matrix is not positive definite")
 
 
 def substeps(T: float, h_max: float) -> int:

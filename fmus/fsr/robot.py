@@ -311,18 +311,24 @@ class Robot:
                 *_columns(F), *deflection]
 
     def _pose(self, q: np.ndarray) -> tuple:
-        """What (R3)-(R7) need of q (16,) [Python floats] or (n, 16) [(n,) columns]: cosines
-        and sines of th0..th3, the tip deflections u_i [m], pb_i = Phibar_i^T xi_i [kg], the
-        components of the joint columns t_0, t_1, t_2 of (R1) [m], xi (10) and Lam xi (10) [kg]."""
-        L0, L1, L2 = self._lengths
-        x = _columns(q)
-        u1, pb1, u2, pb2, *lam_xi = _columns(_row_products(q, self._modal_functionals))
+        """What (R3)-(R7) need of q (16,) [Python floats] or (n, 16) [(n,) columns]: see
+        `_pose_from`; the vector work (cosines, modal functionals) is numpy."""
         angles = q[..., 2:6]
-        c0, c1, c2, c3 = _columns(np.cos(angles))
-        s0, s1, s2, s3 = _columns(np.sin(angles))
+        return self._pose_from(_columns(np.cos(angles)), _columns(np.sin(angles)),
+                               _columns(_row_products(q, self._modal_functionals)), _columns(q)[6:])
+
+    def _pose_from(self, cosines, sines, modal, xi) -> tuple:
+        """The pose tuple of (R3)-(R7) from the cosines and sines of th0..th3, the modal
+        functionals [u_1, pb_1, u_2, pb_2, Lam xi (10)] of q and xi (10): cosines and sines,
+        u_i [m], pb_i = Phibar_i^T xi_i [kg], the components of the joint columns t_0, t_1, t_2
+        of (R1) [m], xi and Lam xi [kg]. Scalar arithmetic only (see `fsr.native`)."""
+        L0, L1, L2 = self._lengths
+        c0, c1, c2, c3 = cosines
+        s0, s1, s2, s3 = sines
+        u1, pb1, u2, pb2, *lam_xi = modal
         return (c0, s0, c1, s1, c2, s2, c3, s3, u1, pb1, u2, pb2,
                 -L0 * c0, -L0 * s0, -L1 * s1 - u1 * c1, L1 * c1 - u1 * s1,
-                -L2 * s2 - u2 * c2, L2 * c2 - u2 * s2, x[6:], lam_xi)
+                -L2 * s2 - u2 * c2, L2 * c2 - u2 * s2, xi, lam_xi)
 
     def _mass_coefficients(self, pose) -> list:
         """The 27 coefficients c_k of Eq. (R5), in the order of `_mass_pattern_list`."""
@@ -346,14 +352,19 @@ class Robot:
 
     def _velocity_coefficients(self, pose, qd: np.ndarray) -> list:
         """The 20 coefficients g of h = g E_h, Eqs. (R6)-(R7), in the rows of `_velocity_basis`."""
+        return self._velocity_coefficients_from(
+            pose, _columns(qd), _columns(_row_products(qd, self._modal_rate_functionals)))
+
+    def _velocity_coefficients_from(self, pose, v, rates) -> list:
+        """`_velocity_coefficients` from the columns v (16) of qd and its modal functionals
+        rates = [ud_1, pbd_1, ud_2, pbd_2]. Scalar arithmetic only (see `fsr.native`)."""
         (c0, s0, c1, s1, c2, s2, c3, s3, u1, pb1, u2, pb2,
          t0x, t0y, t1x, t1y, t2x, t2y, xi, lam_xi) = pose
         L0, L1, L2 = self._lengths
         m1, m2, m3 = self._body_masses
         S1, S2, S3 = self._body_moments
-        v = _columns(qd)
         w0, w1, w2, w3 = v[2:6]
-        ud1, pbd1, ud2, pbd2 = _columns(_row_products(qd, self._modal_rate_functionals))
+        ud1, pbd1, ud2, pbd2 = rates
         xdLx1, xdLx2 = _arm_dots(v[6:], lam_xi)
         k = L0 * w0 * w0                                      # alpha_1 = -L0 th0'^2 n0
         ax, ay = k * s0, -k * c0

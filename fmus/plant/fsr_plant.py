@@ -13,7 +13,7 @@ from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
 from fsr.plant import DEFAULT_H_MAX, NonFiniteStateError, PlantModel
-from fsr.robot import N_Q, N_RIGID, XI1, XI2, paper_initial_state
+from fsr.robot import N_Q, N_RIGID, paper_initial_state
 
 PARAMETER = Fmi2Causality.parameter
 INPUT = Fmi2Causality.input
@@ -83,14 +83,13 @@ class Plant(ArraySlave):
         if not np.all(np.isfinite(qdd)):
             raise NonFiniteStateError("the acceleration is no longer finite")
         robot = self.model.robot
-        qbar, qbar_d = robot.qbar(q, qd)
         self.q[:], self.qd[:], self.qdd[:] = q, qd, qdd
         self._F_of_qdd = self.F.tobytes()
+        readings = self.model.readings(q, qd, qdd)
+        self.u_tip[:], self.u_tip_d[:], self.u_tip_dd[:] = readings[:, :2]
+        self.w1[:], self.w1d[:] = readings[:2, 2:7]
+        self.w2[:], self.w2d[:] = readings[:2, 7:]
+        qbar, qbar_d = np.concatenate((q[:N_RIGID], readings[0, :2])), np.concatenate((qd[:N_RIGID], readings[1, :2]))
         self.ye[:] = robot.end_effector(qbar)
         self.yed[:] = robot.jacobian_bar(qbar) @ qbar_d
-        self.u_tip[:], self.u_tip_d[:] = qbar[N_RIGID:], qbar_d[N_RIGID:]
-        self.u_tip_dd[:] = robot.tip_deflections(qdd)
-        arm1, arm2 = robot.arms
-        self.w1[:], self.w2[:] = arm1.Phi_st @ q[XI1], arm2.Phi_st @ q[XI2]
-        self.w1d[:], self.w2d[:] = arm1.Phi_st @ qd[XI1], arm2.Phi_st @ qd[XI2]
-        self.energy[0] = robot.energy(q, qd)
+        self.energy[0] = self.model.energy(q, qd)

@@ -25,8 +25,10 @@ def test_validates_and_declares_no_direct_feedthrough(built_fmus):
 
 
 def test_follows_the_numpy_model_on_the_exact_time_grid(built_fmus, tmp_path):
+    """The FMU against fsr.plant on the compiled kernel that building the FMUs compiled
+    (the kernel against numpy: test_native_kernel)."""
     robot = Robot()
-    model = PlantModel(robot)
+    model = PlantModel(robot, compiled=True)
     q, qd = paper_initial_state()
     with initialised(built_fmus["plant"], tmp_path) as plant:
         assert np.array_equal(plant.get("q", 16), q)
@@ -42,7 +44,7 @@ def test_follows_the_numpy_model_on_the_exact_time_grid(built_fmus, tmp_path):
         assert np.allclose(plant.get("w1", 5), robot.arms[0].Phi_st @ q[XI1], atol=1e-12)
         assert np.allclose(plant.get("w2d", 5), robot.arms[1].Phi_st @ qd[XI2], atol=1e-9)
         assert np.allclose(plant.get("qdd", 16), model.acceleration(q, qd, F_HELD), rtol=1e-9, atol=1e-6)
-        assert plant.get("energy") == pytest.approx(robot.energy(q, qd), rel=1e-12)
+        assert plant.get("energy") == pytest.approx(model.energy(q, qd), rel=1e-12)
 
 
 def test_rigid_mode_keeps_every_elastic_output_at_zero(built_fmus, tmp_path):

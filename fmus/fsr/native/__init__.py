@@ -1,0 +1,247 @@
+"""The plant's compiled kernel: Eq. (19) and its RK4 steps in C, generated from robot.py.
+
+Python spends about 19 us on one evaluation of qdd (16,) (numpy's per-call cost and float
+arithmetic), so a 1 ms sample at the accuracy-driven internal step (16 evaluations) costs
+0.3 ms. The kernel does the same arithmetic in C (about 2 us per evaluation) without a second
+copy of the model: the scalar formulas of robot.py (`Robot._pose_from`, `_mass_coefficients`,
+`_velocity_coefficients_from`, Eqs. R3-R7) are traced, operation by operation, into C
+statements (`scalar_source`), and every table (modal functionals, the mass-entry map of R5,
+M_0, the load map of R8) is the numpy model's own, copied into the kernel's `fsr_model`.
+`kernel.c` adds only the vector glue. A change to robot.py changes the generated source and
+its digest; a library whose digest differs from the current source is not used.
+
+`build_kernel(folder)` writes the generated header and compiles `libfsr_kernel.so` with the C
+compiler (`cc`, or $CC) into `folder` (default: beside this file, so that every FMU carrying
+the `fsr` package carries the kernel); `load(robot, ...)` returns a `NativeDynamics` when a
+current library is there, else None (the numpy model is used: same results to rounding).
+"""
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import types
+from pathlib import Path
+
+import numpy as np
+
+from ..robot import N_ELASTIC, N_MASS_COEFFICIENTS, N_Q, N_RIGID, Robot
+
+HERE = Path(__file__).resolve().parent
+LIBRARY = "libfsr_kernel.so"
+HEADER = "scalar_generated.h"
+#: the robot constants the traced formulas read, in the order of fsr_model.parameters
+PARAMETER_GROUPS = ("_lengths", "_body_masses", "_body_moments", "_outboard_masses", "_outboard_moments")
+N_VELOCITY_COEFFICIENTS = 20
+#: return codes of fsr_acceleration / fsr_advance (kernel.c)
+OK, NOT_DEFINITE, NOT_FINITE = 0, 1, 2
+
+
+class KernelBuildError(RuntimeError):
+    """The C compiler is missing or failed; the message says which and why."""
+
+
+# ---------------------------------------------------------------------------- tracing
+class _Tracer:
+    """Records scalar float arithmetic as C statements, one per operation, in Python's order."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+
+    def symbol(self, expression: str) -> "_Symbol":
+        return _Symbol(self, expression)
+
+    def emit(self, expression: str) -> "_Symbol":
+        name = f"t{len(self.lines)}"
+        self.lines.append(f"    const double {name} = {expression};")
+        return _Symbol(self, name)
+
+
+class _Symbol:
+    """A traced double: +, -, * and unary minus with numbers or other symbols, nothing else
+    (a comparison or a function call in the formulas fails the trace instead of being frozen)."""
+
+    __slots__ = ("tracer", "name")
+
+    def __init__(self, tracer: _Tracer, name: str):
+        self.tracer, self.name = tracer, name
+
+    def _binary(self, other, operator: str, reflected: bool = False) -> "_Symbol":
+        if isinstance(other, _Symbol):
+            right = other.name
+        elif isinstance(other, (int, float)) and not isinstance(other, bool):
+            right = f"({float(other)!r})"
+        else:
+            return NotImplemented
+        left, right = (right, self.name) if reflected else (self.name, right)
+        return self.tracer.emit(f"{left} {operator} {right}")
+
+    def __add__(self, other):
+        return self._binary(other, "+")
+
+    def __radd__(self, other):
+        return self._binary(other, "+", reflected=True)
+
+    def __sub__(self, other):
+        return self._binary(other, "-")
+
+    def __rsub__(self, other):
+        return self._binary(other, "-", reflected=True)
+
+    def __mul__(self, other):
+        return self._binary(other, "*")
+
+    def __rmul__(self, other):
+        return self._binary(other, "*", reflected=True)
+
+    def __neg__(self):
+        return self.tracer.emit(f"-{self.name}")
+
+
+def _inputs(tracer: _Tracer, array: str, size: int) -> list[_Symbol]:
+    return [tracer.symbol(f"{array}[{i}]") for i in range(size)]
+
+
+@functools.cache
+def scalar_source() -> str:
+    """The C function fsr_scalar_coefficients: the row [c (27), g (20)] of Eq. (R8) from the
+    robot constants, cosines and sines of th0..th3, the modal functionals of q, xi, qd and its
+    modal functionals, traced from robot.py; with its digest (of this text and kernel.c)."""
+    tracer = _Tracer()
+    constants = _inputs(tracer, "p", 3 * len(PARAMETER_GROUPS))
+    robot = types.SimpleNamespace(**{group: tuple(constants[3 * i:3 * i + 3])
+                                     for i, group in enumerate(PARAMETER_GROUPS)})
+    pose = Robot._pose_from(robot, _inputs(tracer, "c", 4), _inputs(tracer, "s", 4),
+                            _inputs(tracer, "modal", 4 + N_ELASTIC), _inputs(tracer, "xi", N_ELASTIC))
+    row = [*Robot._mass_coefficients(robot, pose),
+           *Robot._velocity_coefficients_from(robot, pose, _inputs(tracer, "v", N_Q), _inputs(tracer, "rates", 4))]
+    if len(row) != N_MASS_COEFFICIENTS + N_VELOCITY_COEFFICIENTS or not all(isinstance(x, _Symbol) for x in row):
+        raise KernelBuildError("robot.py's scalar formulas did not trace to 47 coefficients")
+    body = "\n".join([
+        "static void fsr_scalar_coefficients(const double *p, const double *c, const double *s,",
+        "                                    const double *modal, const double *xi, const double *v,",
+        "                                    const double *rates, double *row)",
+        "{", *tracer.lines, *[f"    row[{k}] = {x.name};" for k, x in enumerate(row)], "}"])
+    digest = hashlib.sha256((body + (HERE / "kernel.c").read_text()).encode()).hexdigest()
+    return f'/* generated by fsr.native from robot.py: do not edit */\n#define FSR_SCALAR_DIGEST "{digest}"\n{body}\n'
+
+
+def source_digest() -> str:
+    """The digest a library built from the current sources reports."""
+    return scalar_source().split('"')[1]
+
+
+# ---------------------------------------------------------------------------- build
+def build_kernel(folder: Path = HERE) -> Path:
+    """Write the generated header and compile the kernel into folder/libfsr_kernel.so."""
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not compiler:
+        raise KernelBuildError("no C compiler (cc or gcc, or $CC) to build the plant's kernel")
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / HEADER).write_text(scalar_source())
+    target = folder / LIBRARY
+    partial = folder / f".{LIBRARY}.{os.getpid()}"
+    command = [compiler, "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-I", str(folder),
+               "-o", str(partial), str(HERE / "kernel.c"), "-lm"]
+    try:
+        result = subprocess.run(command, capture_output=True, text=True, check=False)
+    except OSError as error:
+        raise KernelBuildError(f"the C compiler {compiler} could not be run: {error}") from error
+    if result.returncode != 0:
+        partial.unlink(missing_ok=True)
+        raise KernelBuildError(f"{' '.join(command)} failed: {' '.join(result.stderr.split())}")
+    partial.replace(target)  # a new file: a process that has the old one loaded keeps it
+    return target
+
+
+def _library(path: Path) -> ctypes.CDLL | None:
+    """The kernel at path when it exists and was built from the current sources."""
+    return _open(path) if path.is_file() else None
+
+
+@functools.cache
+def _open(path: Path) -> ctypes.CDLL | None:
+    library = ctypes.CDLL(str(path))
+    library.fsr_kernel_digest.restype = ctypes.c_char_p
+    if library.fsr_kernel_digest().decode() != source_digest():
+        return None
+    pointer = ctypes.c_void_p
+    library.fsr_acceleration.argtypes = [pointer] * 5
+    library.fsr_advance.argtypes = [pointer] * 4 + [ctypes.c_double, ctypes.c_int, pointer]
+    library.fsr_energy.argtypes = [pointer] * 3
+    library.fsr_energy.restype = ctypes.c_double
+    return library
+
+
+# ---------------------------------------------------------------------------- use
+class _Model(ctypes.Structure):
+    """fsr_model of kernel.c."""
+
+    _fields_ = [("parameters", ctypes.c_double * (3 * len(PARAMETER_GROUPS))),
+                ("modal", ctypes.c_double * (N_Q * (4 + N_ELASTIC))),
+                ("rate_modal", ctypes.c_double * (N_Q * 4)),
+                ("mass_constant", ctypes.c_double * (N_Q * N_Q)),
+                ("mass_scale", ctypes.c_double * (N_Q * N_Q)),
+                ("load_map", ctypes.c_double * ((N_VELOCITY_COEFFICIENTS + N_Q + N_ELASTIC) * N_Q)),
+                ("stiffness", ctypes.c_double * (N_ELASTIC * N_ELASTIC)),
+                ("mass_coefficient", ctypes.c_int * (N_Q * N_Q)),
+                ("damping", ctypes.c_double),
+                ("rigid", ctypes.c_int)]
+
+
+def _fill(field, values) -> None:
+    np.ctypeslib.as_array(field)[:] = np.ravel(values)
+
+
+class NativeDynamics:
+    """qdd and RK4 steps of one robot (rigid or not, with its damping) by the kernel, for one
+    configuration at a time (16,). Results equal the numpy model's to rounding."""
+
+    def __init__(self, library: ctypes.CDLL, robot: Robot, rigid: bool, damping: float):
+        self._library = library
+        self._model = model = _Model()
+        _fill(model.parameters, [getattr(robot, group) for group in PARAMETER_GROUPS])
+        _fill(model.modal, robot._modal_functionals)
+        _fill(model.rate_modal, robot._modal_rate_functionals)
+        _fill(model.mass_constant, robot._M_constant_flat)
+        _fill(model.mass_scale, robot._mass_entry_scale)
+        _fill(model.load_map, robot._load_map)
+        _fill(model.stiffness, robot.K[N_RIGID:, N_RIGID:])
+        _fill(model.mass_coefficient, robot._mass_entry_coefficient)
+        model.damping, model.rigid = damping, int(rigid)
+        self._buffers = np.zeros((4, N_Q))  # q, qd, F, qdd
+        self._address = [self._buffers[i].ctypes.data for i in range(4)]
+        self._model_address = ctypes.addressof(model)
+
+    def acceleration(self, q, qd, F) -> tuple[np.ndarray, int]:
+        """qdd (16,) of Eq. (19) at q, qd (16,) under F (16,), and the kernel's return code
+        (OK; NOT_DEFINITE: M is not positive definite; NOT_FINITE: a non-finite input)."""
+        self._buffers[:3] = q, qd, F
+        code = self._library.fsr_acceleration(self._model_address, *self._address)
+        return self._buffers[3].copy(), code
+
+    def energy(self, q, qd) -> float:
+        """T + V [J] at q, qd (16,), Eqs. (13)-(14)."""
+        self._buffers[:2] = q, qd
+        return self._library.fsr_energy(self._model_address, *self._address[:2])
+
+    def advance(self, q, qd, F, T: float, n: int, qdd=None) -> tuple[np.ndarray, np.ndarray, int]:
+        """n RK4 steps of T / n [s] from (q, qd) with F held; qdd: the acceleration at the
+        start when known. -> q, qd (16,) and the return code (see `acceleration`)."""
+        self._buffers[:3] = q, qd, F
+        first = None
+        if qdd is not None:
+            self._buffers[3] = qdd
+            first = self._address[3]
+        code = self._library.fsr_advance(self._model_address, *self._address[:3], T, n, first)
+        return self._buffers[0].copy(), self._buffers[1].copy(), code
+
+
+def load(robot: Robot, rigid: bool = False, damping: float = 0.0, folder: Path = HERE) -> NativeDynamics | None:
+    """The kernel for this robot when a current library is in folder, else None."""
+    library = _library(folder / LIBRARY)
+    return None if library is None else NativeDynamics(library, robot, rigid, damping)
+

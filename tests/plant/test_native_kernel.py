@@ -1,0 +1,128 @@
+"""The plant's compiled kernel (fsr.native) against the numpy model it is generated from."""
+import numpy as np
+import pytest
+
+from fsr import native
+from fsr.plant import NonFiniteStateError, PlantModel
+from fsr.robot import Robot, paper_initial_state
+
+ROBOT = Robot()
+LOAD = np.r_[50.0, -30.0, 200.0, 500.0, -300.0, 100.0, 20.0 * np.ones(10)]
+
+
+@pytest.fixture(scope="module")
+def kernel_folder(tmp_path_factory):
+    """A kernel compiled from the current sources (as `master build` compiles it)."""
+    folder = tmp_path_factory.mktemp("kernel")
+    native.build_kernel(folder)
+    return folder
+
+
+def _plants(kernel_folder, **options):
+    """(numpy model, the same model on the kernel of kernel_folder)."""
+    compiled = PlantModel(ROBOT, compiled=False, **options)
+    compiled.kernel = native.load(ROBOT, options.get("rigid", False), options.get("damping", 0.0), kernel_folder)
+    assert compiled.kernel is not None
+    return PlantModel(ROBOT, compiled=False, **options), compiled
+
+
+def _physical_states(count: int, seed: int = 3):
+    """Configurations around Eq. (67): angles anywhere, deflections and rates of the size
+    the docking runs reach."""
+    rng = np.random.default_rng(seed)
+    q0, _ = paper_initial_state()
+    q = q0 + np.r_[rng.normal(0, 1, (count, 6)).T, rng.normal(0, 0.05, (count, 10)).T].T
+    qd = np.c_[rng.normal(0, 0.5, (count, 6)), rng.normal(0, 2.0, (count, 10))]
+    F = rng.normal(0, 1, (count, 16)) * np.r_[100, 100, 1e3, 1e3, 1e3, 1e2, 10 * np.ones(10)]
+    return q, qd, F
+
+
+def test_the_traced_formulas_are_the_47_coefficients_of_robot_py():
+    source = native.scalar_source()
+    assert source.count("row[") == 47
+    assert native.source_digest() in source
+
+
+@pytest.mark.parametrize("options", [{}, {"rigid": True}, {"damping": 1e-3}], ids=["flexible", "rigid", "damped"])
+def test_acceleration_equals_the_numpy_model(kernel_folder, options):
+    """Compared as generalised forces M qdd, to the backward error of a Cholesky solve
+    (|M| |qdd| times a few hundred roundings): M's condition number is about 3e7 (xi_4 and
+    xi_5 are nearly alike), so two solves may differ by that much more in qdd itself. A
+    wrong coefficient would differ by O(|M qdd|), 1e4 times more."""
+    numpy_plant, compiled = _plants(kernel_folder, **options)
+    for q, qd, F in zip(*_physical_states(50)):
+        M = ROBOT.mass_matrix(q)
+        expected = numpy_plant.acceleration(q, qd, F)
+        difference = M @ (compiled.acceleration(q, qd, F) - expected)
+        assert np.abs(difference).max() < 1e-13 * np.abs(M).max() * np.abs(expected).max()
+        assert np.abs(difference).max() < 1e-8 * np.abs(M @ expected).max()
+
+
+@pytest.mark.parametrize("options", [{}, {"rigid": True}, {"damping": 1e-3}], ids=["flexible", "rigid", "damped"])
+def test_rk4_steps_equal_the_numpy_model(kernel_folder, options):
+    """0.2 s under a constant load at T = 1 ms, four internal steps each."""
+    numpy_plant, compiled = _plants(kernel_folder, **options)
+    q, qd = numpy_plant.initial_state(*paper_initial_state())
+    x_numpy, x_compiled = (q, qd), (q, qd)
+    for _ in range(200):
+        x_numpy = numpy_plant.advance(*x_numpy, LOAD, 1e-3)
+        x_compiled = compiled.advance(*x_compiled, LOAD, 1e-3)
+    for got, expected in zip(x_compiled, x_numpy):  # rigid coordinates, deflections (as in numpy)
+        got, expected = [np.r_[x[:6], numpy_plant.readings(x, x, x)[0]] for x in (got, expected)]
+        assert np.allclose(got, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+    if options.get("rigid"):
+        assert np.all(x_compiled[0][6:] == 0.0) and np.all(x_compiled[1][6:] == 0.0)
+
+
+def test_energy_equals_the_numpy_model_to_rounding(kernel_folder):
+    """T + V summed in another order: equal to the rounding of the sum of |qd_i M_ij qd_j|."""
+    _, compiled = _plants(kernel_folder)
+    for q, qd, _ in zip(*_physical_states(50)):
+        terms = 0.5 * np.abs(qd[:, None] * ROBOT.mass_matrix(q) * qd[None, :]).sum() + ROBOT.potential_energy(q)
+        assert abs(compiled.energy(q, qd) - ROBOT.energy(q, qd)) < 1e-14 * terms
+
+
+def test_free_motion_on_the_kernel_conserves_energy_to_1e_8(kernel_folder):
+    """The plant FMU's own arithmetic: 2 s from Eq. (67) with a random velocity, F = 0."""
+    _, compiled = _plants(kernel_folder)
+    q, _ = paper_initial_state()
+    qd = np.random.default_rng(2).normal(size=16) * np.r_[0.2 * np.ones(6), 0.5 * np.ones(10)]
+    start = compiled.energy(q, qd)
+    drift = 0.0
+    for _ in range(20):
+        q, qd = compiled.advance(q, qd, np.zeros(16), 0.1, 2.5e-5)
+        drift = max(drift, abs(compiled.energy(q, qd) - start) / start)
+    assert drift < 1e-8
+
+
+def test_a_non_finite_state_is_reported_as_in_numpy(kernel_folder):
+    _, compiled = _plants(kernel_folder)
+    q, qd = paper_initial_state()
+    with pytest.raises(NonFiniteStateError):
+        compiled.advance(q, qd, np.full(16, 1e200), 1e-3)
+    with pytest.raises(NonFiniteStateError):
+        compiled.acceleration(q, qd * np.nan, LOAD)
+
+
+def test_a_library_from_other_sources_is_not_used(kernel_folder, monkeypatch):
+    monkeypatch.setattr(native, "source_digest", lambda: "another robot.py")
+    native._open.cache_clear()
+    try:
+        assert native.load(ROBOT, folder=kernel_folder) is None
+    finally:
+        monkeypatch.undo()
+        native._open.cache_clear()
+    assert native.load(ROBOT, folder=kernel_folder) is not None
+
+
+def test_asking_for_the_kernel_where_there_is_none_is_a_clear_error(tmp_path, monkeypatch):
+    assert native.load(ROBOT, folder=tmp_path) is None
+    monkeypatch.setattr(native, "load", lambda *arguments: None)
+    with pytest.raises(ValueError, match="master build"):
+        PlantModel(ROBOT, compiled=True)
+
+
+def test_a_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.raises(native.KernelBuildError, match="no-such-cc"):
+        native.build_kernel(tmp_path)
