@@ -465,41 +465,81 @@ class Robot:
 
     def end_effector(self, qbar) -> np.ndarray:
         """y_e = [x_e, y_e, th_e], Eq. (31). qbar: (..., 8) -> (..., 3) [m, m, rad]."""
-        p = self.parameters
-        e, n = _frames(qbar[..., 2:6])
-        xy = (qbar[..., :2] + p.L0 * n[..., 0, :] + p.L1 * e[..., 1, :] + p.L2 * e[..., 2, :]
-              + p.L3 * e[..., 3, :] + qbar[..., 6, None] * n[..., 1, :]
-              + qbar[..., 7, None] * n[..., 2, :])
-        return np.concatenate([xy, qbar[..., 5, None]], axis=-1)
+        return self.output_kinematics(qbar)[0]
 
     def jacobian_bar(self, qbar) -> np.ndarray:
         """Jbar = [J_r J_u] = d y_e / d qbar, Eqs. (32a)-(32b). (..., 8) -> (..., 3, 8)."""
-        p = self.parameters
-        e, n = _frames(qbar[..., 2:6])
-        J = np.zeros(qbar.shape[:-1] + (3, 8))
-        J[..., 0, 0] = J[..., 1, 1] = J[..., 2, 5] = 1.0
-        J[..., :2, 2] = -p.L0 * e[..., 0, :]
-        J[..., :2, 3] = p.L1 * n[..., 1, :] - qbar[..., 6, None] * e[..., 1, :]
-        J[..., :2, 4] = p.L2 * n[..., 2, :] - qbar[..., 7, None] * e[..., 2, :]
-        J[..., :2, 5] = p.L3 * n[..., 3, :]
-        J[..., :2, 6] = n[..., 1, :]
-        J[..., :2, 7] = n[..., 2, :]
-        return J
+        return self.output_kinematics(qbar)[1]
 
     def jacobian_bar_dot(self, qbar, qbar_d) -> np.ndarray:
         """d Jbar / dt, so that yddot_e = Jbar qbar'' + Jbar' qbar', Eq. (33b). -> (..., 3, 8)."""
-        p = self.parameters
-        e, n = _frames(qbar[..., 2:6])
-        w = qbar_d[..., 2:6]
-        Jd = np.zeros(np.broadcast_shapes(qbar.shape, qbar_d.shape)[:-1] + (3, 8))
-        Jd[..., :2, 2] = -p.L0 * w[..., 0, None] * n[..., 0, :]
-        for b, length in ((1, p.L1), (2, p.L2)):
-            u, ud = qbar[..., 5 + b, None], qbar_d[..., 5 + b, None]
-            Jd[..., :2, 2 + b] = (-(length * w[..., b, None] + ud) * e[..., b, :]
-                                  - u * w[..., b, None] * n[..., b, :])
-            Jd[..., :2, 5 + b] = -w[..., b, None] * e[..., b, :]
-        Jd[..., :2, 5] = -p.L3 * w[..., 3, None] * e[..., 3, :]
-        return Jd
+        return self.output_kinematics(qbar, qbar_d)[2]
+
+    def output_kinematics(self, qbar, qbar_d=None) -> tuple:
+        """(y_e, Jbar) of Eqs. (31)-(32), and Jbar' (Eq. 33b) when qbar_d is given, from one
+        evaluation of the cosines. qbar (..., 8), qbar_d (..., 8) broadcast -> (..., 3) [m, m,
+        rad], (..., 3, 8) [1, m], (..., 3, 8) [1/s, m/s]."""
+        arrays = (qbar,) if qbar_d is None else (qbar, qbar_d)
+        values = _per_configuration(self._output_kinematics_at, *arrays)
+        block = values.shape[:-1] + (2, 6)  # Jbar[:2, 2:]; the rest of Jbar is constant
+        J = np.zeros(values.shape[:-1] + (3, 8))
+        J[..., 0, 0] = J[..., 1, 1] = J[..., 2, 5] = 1.0
+        J[..., :2, 2:] = values[..., 3:15].reshape(block)
+        if qbar_d is None:
+            return values[..., :3], J
+        J_dot = np.zeros(J.shape)
+        J_dot[..., :2, 2:] = values[..., 15:].reshape(block)
+        return values[..., :3], J, J_dot
+
+    def end_effector_motion(self, qbar, qbar_d, qbar_dd=None) -> tuple:
+        """(y_e, y_e', y_e'', Jbar) at one configuration: y_e' = Jbar qbar' (Eq. 32) and
+        y_e'' = Jbar qbar'' + Jbar' qbar' (Eq. 33b; qbar'' = 0 when not given). qbar, qbar_d,
+        qbar_dd (8,) [m, rad and rates] -> three lists of 3 floats [m, m, rad] and rates, and
+        Jbar as 3 lists of 8 [1, m]. Python floats, for a controller's one configuration per
+        sample, where numpy's per-call cost exceeds the arithmetic (`output_kinematics` is the
+        array form)."""
+        x, y, th, *blocks = self._output_kinematics_at(qbar, qbar_d)
+        Jx, Jy, Jx_dot, Jy_dot = blocks[:6], blocks[6:12], blocks[12:18], blocks[18:]
+        v = qbar_d.tolist()
+        w = v[2:]
+        dot = self._dot6
+        rate = [v[0] + dot(Jx, w), v[1] + dot(Jy, w), v[5]]
+        acc = [dot(Jx_dot, w), dot(Jy_dot, w), 0.0]
+        if qbar_dd is not None:
+            a = qbar_dd.tolist()
+            acc = [a[0] + dot(Jx, a[2:]) + acc[0], a[1] + dot(Jy, a[2:]) + acc[1], a[5]]
+        J = [[1.0, 0.0, *Jx], [0.0, 1.0, *Jy], [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0]]
+        return [x, y, th], rate, acc, J
+
+    @staticmethod
+    def _dot6(a: list, b: list) -> float:
+        """a . b of two lists of six floats."""
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
+
+    def _output_kinematics_at(self, qbar, qbar_d=None) -> list:
+        """y_e (3), the varying block Jbar[:2, 2:] (12, by rows) and, with qbar_d, Jbar'[:2, 2:]
+        (12) at qbar (8,) [Python floats] or (n, 8) [(n,) columns] (see `_per_configuration`).
+        With n_i = [-s_i, c_i], e_i = [c_i, s_i]: Jbar[:2] = [I, -L0 e0, L1 n1 - u1 e1,
+        L2 n2 - u2 e2, L3 n3, n1, n2] and Jbar'[:2] = [0, -L0 th0' n0, -(L1 th1' + u1') e1 -
+        u1 th1' n1, (same for arm 2), -L3 th3' e3, -th1' e1, -th2' e2], u_i = qbar[6 + i]."""
+        L0, L1, L2 = self._lengths
+        L3 = self.parameters.L3
+        x0, y0, _, _, _, th3, u1, u2 = _columns(qbar)
+        angles = qbar[..., 2:6]
+        c0, c1, c2, c3 = _columns(np.cos(angles))
+        s0, s1, s2, s3 = _columns(np.sin(angles))
+        values = [x0 - L0 * s0 + L1 * c1 + L2 * c2 + L3 * c3 - u1 * s1 - u2 * s2,      # (31)
+                  y0 + L0 * c0 + L1 * s1 + L2 * s2 + L3 * s3 + u1 * c1 + u2 * c2, th3,
+                  -L0 * c0, -L1 * s1 - u1 * c1, -L2 * s2 - u2 * c2, -L3 * s3, -s1, -s2,  # (32)
+                  -L0 * s0, L1 * c1 - u1 * s1, L2 * c2 - u2 * s2, L3 * c3, c1, c2]
+        if qbar_d is None:
+            return values
+        _, _, w0, w1, w2, w3, ud1, ud2 = _columns(qbar_d)
+        g1, g2 = L1 * w1 + ud1, L2 * w2 + ud2
+        return values + [L0 * w0 * s0, u1 * w1 * s1 - g1 * c1, u2 * w2 * s2 - g2 * c2,   # (33b)
+                         -L3 * w3 * c3, -w1 * c1, -w2 * c2,
+                         -L0 * w0 * c0, -g1 * s1 - u1 * w1 * c1, -g2 * s2 - u2 * w2 * c2,
+                         -L3 * w3 * s3, -w1 * s1, -w2 * s2]
 
 
 @dataclass(frozen=True)
