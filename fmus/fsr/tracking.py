@@ -48,7 +48,6 @@ from .robot import N_Q, N_RIGID, Robot
 #: Eq. (68) and Sec. VII: the paper's design numbers
 PAPER_DELTA_I = (20.0, 20.0, 20.0)
 PAPER_DTHETA = (math.pi / 6.0, math.pi / 4.0, -math.pi / 6.0)
-REDUNDANT = slice(2, 5)  # u_r3, u_r4, u_r5
 
 
 class TrackerParameterError(ValueError):
@@ -136,9 +135,10 @@ class Command:
     V_i: np.ndarray
 
 
-def sat(z: np.ndarray, eps_sat: float) -> np.ndarray:
-    """Eq. (71) as ERRATA 14 reads it: sgn(z) for |z| >= eps_sat, z / eps_sat inside. (...)."""
-    return np.minimum(np.maximum(z / eps_sat, -1.0), 1.0)  # np.clip, at a third of its cost
+def sat(z: float, eps_sat: float) -> float:
+    """Eq. (71) as ERRATA 14 reads it, for one component z: sgn(z) for |z| >= eps_sat,
+    z / eps_sat inside. (NaN stays NaN.)"""
+    return min(max(z / eps_sat, -1.0), 1.0)
 
 
 def decay_rate(V0, eps: float, t_s: float):
@@ -151,70 +151,78 @@ def decay_rate(V0, eps: float, t_s: float):
 def prescribed_accelerations(t: float, t_f: float, dtheta) -> np.ndarray:
     """Case 2, Eq. (70): [u_r3, u_r4, u_r5] (3,) [rad/s^2] at sample time t [s]:
     4 dtheta / t_f^2 on (0, t_f/2], -4 dtheta / t_f^2 on (t_f/2, t_f], 0 otherwise."""
-    level = 4.0 * np.asarray(dtheta, dtype=float) / t_f ** 2
-    if 0.0 < t <= 0.5 * t_f:
-        return level
-    if 0.5 * t_f < t <= t_f:
-        return -level
-    return np.zeros(3)
+    if not 0.0 < t <= t_f:
+        return np.zeros(3)
+    level = 4.0 if t <= 0.5 * t_f else -4.0
+    return np.array([level * d / t_f ** 2 for d in dtheta])
 
 
 class TrackingLaw:
-    """Algorithms 1 and 2 on a design model `robot` (its rigid part, Eq. 21)."""
+    """Algorithms 1 and 2 on a design model `robot` (its rigid part, Eq. 21). Per sample they
+    work on Python floats, but for the design model's dynamics: on vectors of 3 and 6 numpy's
+    per-call cost exceeds the arithmetic."""
 
     def __init__(self, robot: Robot, settings: TrackerSettings):
         self.robot = robot
         self.settings = settings
         self._G_r_inv = np.linalg.inv(robot.G[:N_RIGID, :N_RIGID])
-        self._delta_i = np.asarray(settings.delta_i)  # (3,) [m/s^2, rad/s^2]
+        self._at_rest = np.zeros(2)  # q_u = q_u' = 0 of the rigid kinematics
+        self._no_rigid_acceleration = np.zeros(N_RIGID)  # q_r'' = 0 in h, Eq. (38)
+        self._design_state = np.zeros(N_Q), np.zeros(N_Q)  # (q, qd) with xi = xi' = 0, Eq. (21)
         self.rates = None  # sigma () or alpha (3,) [1/s], fixed by the first `step`
 
     # ------------------------------------------------------------------ pieces
-    def _qbar(self, m: Measurement):
-        """(qbar, qbar', qbar'') (8,) each; the q_u part zero with rigid kinematics."""
-        tips = (m.u_tip, m.u_tip_d, m.u_tip_dd) if self.settings.flexible_kinematics else (
-            np.zeros(2),) * 3
-        rigid = (m.q_r, m.qd_r, np.zeros(N_RIGID))
-        return tuple(np.concatenate([r, u]) for r, u in zip(rigid, tips))
-
     def errors(self, m: Measurement):
-        """(e, e', z, h, J_r) of Eqs. (26b), (31)-(33), (38): (3,) x4 and (3, 6)."""
-        qbar, qbar_d, qbar_dd = self._qbar(m)
-        robot, beta = self.robot, self.settings.beta
-        J = robot.jacobian_bar(qbar)
-        e = m.yt - robot.end_effector(qbar)
-        ed = m.ytd - J @ qbar_d
-        h = m.ytdd - robot.jacobian_bar_dot(qbar, qbar_d) @ qbar_d + beta * ed
-        if self.settings.tip_acceleration:
-            h = h - J[:, N_RIGID:] @ qbar_dd[N_RIGID:]
-        return e, ed, ed + beta * e, h, J[:, :N_RIGID]
-
-    def initial_rates(self, z: np.ndarray):
-        """sigma (algorithm 1) or alpha_i (algorithm 2) from the Lyapunov values of z."""
+        """(e, e', z, h, Jbar) of Eqs. (26b), (31)-(33), (38): four lists of 3 floats and Jbar
+        as 3 lists of 8 (J_r: the first 6 columns). h = y_t'' - y_e'' + beta e' with y_e'' at
+        q_r'' = 0, that is Jbar' qbar' + J_u q_u''."""
         s = self.settings
+        tip, tip_d = (m.u_tip, m.u_tip_d) if s.flexible_kinematics else (self._at_rest,) * 2
+        qbar_dd = None  # q_u'' = 0 with rigid kinematics or without the tip acceleration
+        if s.tip_acceleration and s.flexible_kinematics:
+            qbar_dd = np.concatenate((self._no_rigid_acceleration, m.u_tip_dd))
+        y_e, ye_d, ye_dd, J = self.robot.end_effector_motion(
+            np.concatenate((m.q_r, tip)), np.concatenate((m.qd_r, tip_d)), qbar_dd)
+        beta = s.beta
+        e = [a - b for a, b in zip(m.yt.tolist(), y_e)]
+        ed = [a - b for a, b in zip(m.ytd.tolist(), ye_d)]
+        z = [d + beta * x for d, x in zip(ed, e)]
+        h = [a - b + beta * d for a, b, d in zip(m.ytdd.tolist(), ye_dd, ed)]
+        return e, ed, z, h, J
+
+    def initial_rates(self, z):
+        """sigma (algorithm 1) or alpha_i (algorithm 2) from the Lyapunov values of z (3,)."""
+        s = self.settings
+        z = np.asarray(z)
         V0 = 0.5 * z @ z if s.algorithm == 1 else 0.5 * z * z
         return decay_rate(V0, s.eps, s.t_s)
 
-    def maneuver(self, t: float, z: np.ndarray, h: np.ndarray, J_r: np.ndarray, rates):
-        """u_r (6,) [m/s^2, rad/s^2]: Eq. (29) for algorithm 1, Eqs. (45)-(48)/(70) for 2."""
+    def maneuver(self, t: float, z: list, h: list, J: list, rates) -> np.ndarray:
+        """u_r (6,) [m/s^2, rad/s^2]: Eq. (29) for algorithm 1, Eqs. (45)-(48)/(70) for 2;
+        z, h and the rows of Jbar as from `errors`."""
         s = self.settings
         if s.algorithm == 1:
-            w = J_r.T @ z
-            Delta = max(float(z @ J_r @ w), s.delta)                   # (29b)
-            return (z @ h + rates * 0.5 * (z @ z)) / Delta * w         # (29a), (30)
-        target = h + 0.5 * rates * z + self._delta_i * sat(z, s.eps_sat)  # (45)
-        u_r = np.zeros(N_RIGID)
-        if s.case == 2:
-            u_r[REDUNDANT] = prescribed_accelerations(t, s.t_f, s.dtheta)
-        rhs = target - J_r[:, REDUNDANT] @ u_r[REDUNDANT]
-        u_r[5] = rhs[2]
-        u_r[0] = rhs[0] - J_r[0, 5] * u_r[5]                             # (48)
-        u_r[1] = rhs[1] - J_r[1, 5] * u_r[5]
-        return u_r
+            z_x, z_y, z_th = z
+            w = [z_x * a + z_y * b + z_th * c for a, b, c in zip(*J)][:N_RIGID]  # J_r^T z
+            Delta = max(sum([w_k * w_k for w_k in w]), s.delta)  # (29b): z^T J_r w = w^T w
+            V = 0.5 * (z_x * z_x + z_y * z_y + z_th * z_th)
+            gain = (z_x * h[0] + z_y * h[1] + z_th * h[2] + float(rates) * V) / Delta  # (29a), (30)
+            return np.array([gain * w_k for w_k in w])
+        t_x, t_y, t_th = [h_i + 0.5 * a_i * z_i + d_i * sat(z_i, s.eps_sat)           # (45)
+                          for z_i, h_i, a_i, d_i in zip(z, h, rates.tolist(), s.delta_i)]
+        (Jx2, Jx3, Jx4, Jx5), (Jy2, Jy3, Jy4, Jy5) = J[0][2:6], J[1][2:6]
+        if s.case == 1:
+            u2 = u3 = u4 = 0.0                                               # (69)
+        else:                                                                # (70)
+            u2, u3, u4 = prescribed_accelerations(t, s.t_f, s.dtheta).tolist()
+            t_x -= Jx2 * u2 + Jx3 * u3 + Jx4 * u4
+            t_y -= Jy2 * u2 + Jy3 * u3 + Jy4 * u4
+        # J_r[:, (0, 1, 5)] = [[1, 0, Jx5], [0, 1, Jy5], [0, 0, 1]]: back substitution (48)
+        return np.array([t_x - Jx5 * t_th, t_y - Jy5 * t_th, u2, u3, u4, t_th])
 
     def actuator_commands(self, m: Measurement, u_r: np.ndarray) -> np.ndarray:
         """F_r = G_r^-1 (M_r u_r + C_r q_r'), Eq. (34), on the design model. (6,) [N, N m]."""
-        q, qd = np.zeros(N_Q), np.zeros(N_Q)
+        q, qd = self._design_state
         q[:N_RIGID], qd[:N_RIGID] = m.q_r, m.qd_r
         M, Cqd = self.robot.dynamics(q, qd)
         return self._G_r_inv @ (M[:N_RIGID, :N_RIGID] @ u_r + Cqd[:N_RIGID])
@@ -222,10 +230,12 @@ class TrackingLaw:
     # ------------------------------------------------------------------ the law
     def command(self, t: float, m: Measurement, rates) -> Command:
         """The commands for the sample at time t [s] with the given decay rates."""
-        e, ed, z, h, J_r = self.errors(m)
-        u_r = self.maneuver(t, z, h, J_r, rates)
-        V_i = 0.5 * z * z
-        return Command(self.actuator_commands(m, u_r), u_r, e, ed, z, float(V_i.sum()), V_i)
+        e, ed, z, h, J = self.errors(m)
+        u_r = self.maneuver(t, z, h, J, rates)
+        V_i = [0.5 * z_i * z_i for z_i in z]
+        V = V_i[0] + V_i[1] + V_i[2]
+        e, ed, z, V_i = np.array([e, ed, z, V_i])  # one array, four rows
+        return Command(self.actuator_commands(m, u_r), u_r, e, ed, z, V, V_i)
 
     def step(self, t: float, m: Measurement) -> Command:
         """`command` with the rates fixed from this measurement if it is the first one."""

@@ -84,13 +84,15 @@ class Tracker(ArraySlave):
         self.tip_filter = FirstOrderLowPass(float(self.tip_acceleration_tau[0]))
 
     def step(self, current_time, step_size):
-        m = Measurement(*(v.copy() for v in (self.yt, self.ytd, self.ytdd, self.q, self.qd,
-                                              self.u_tip, self.u_tip_d)),
+        # the input views, not copies: the law reads them during this call and keeps none
+        m = Measurement(self.yt, self.ytd, self.ytdd, self.q, self.qd, self.u_tip, self.u_tip_d,
                         self.tip_filter(self.u_tip_dd, step_size))
         command = self.law.step(current_time, m)
-        values = (command.F, command.u_r, command.e, command.ed, [command.V], command.V_i)
-        if not all(np.all(np.isfinite(v)) for v in values):
+        values = np.concatenate((command.F, command.u_r, command.e, command.ed, [command.V],
+                                 command.V_i))
+        if not np.isfinite(values).all():
             raise ArithmeticError(f"non-finite command at t = {current_time:.9g} s "
                                   f"(F = {command.F.tolist()}, inputs finite: "
                                   f"{all(np.all(np.isfinite(x)) for x in vars(m).values())})")
-        self.F[:], self.u_r[:], self.e[:], self.ed[:], self.V[:], self.V_i[:] = values
+        self.F[:], self.u_r[:], self.e[:], self.ed[:], self.V[0], self.V_i[:] = (
+            command.F, command.u_r, command.e, command.ed, command.V, command.V_i)
