@@ -43,6 +43,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from . import native
 from .robot import N_Q, N_RIGID, Robot
 
 #: Eq. (68) and Sec. VII: the paper's design numbers
@@ -168,7 +169,8 @@ class TrackingLaw:
         self._G_r_inv = np.linalg.inv(robot.G[:N_RIGID, :N_RIGID])
         self._at_rest = np.zeros(2)  # q_u = q_u' = 0 of the rigid kinematics
         self._no_rigid_acceleration = np.zeros(N_RIGID)  # q_r'' = 0 in h, Eq. (38)
-        self._design_state = np.zeros(N_Q), np.zeros(N_Q)  # (q, qd) with xi = xi' = 0, Eq. (21)
+        self._design_state = np.zeros(N_Q), np.zeros(N_Q), np.zeros(N_Q)  # (q, qd, qdd), xi = 0, Eq. (21)
+        self._kernel = native.load(robot)  # Eq. (34) in C when built (fsr.native), else numpy
         self.rates = None  # sigma () or alpha (3,) [1/s], fixed by the first `step`
 
     # ------------------------------------------------------------------ pieces
@@ -221,9 +223,13 @@ class TrackingLaw:
         return np.array([t_x - Jx5 * t_th, t_y - Jy5 * t_th, u2, u3, u4, t_th])
 
     def actuator_commands(self, m: Measurement, u_r: np.ndarray) -> np.ndarray:
-        """F_r = G_r^-1 (M_r u_r + C_r q_r'), Eq. (34), on the design model. (6,) [N, N m]."""
-        q, qd = self._design_state
-        q[:N_RIGID], qd[:N_RIGID] = m.q_r, m.qd_r
+        """F_r = G_r^-1 (M_r u_r + C_r q_r'), Eq. (34), on the design model. (6,) [N, N m].
+        A non-finite state gives a non-finite command (the caller reports it)."""
+        q, qd, qdd = self._design_state
+        q[:N_RIGID], qd[:N_RIGID], qdd[:N_RIGID] = m.q_r, m.qd_r, u_r
+        if self._kernel is not None:  # the rigid rows of M qdd + h at xi = 0 (K q = 0 there)
+            Q, code = self._kernel.inverse_dynamics(q, qd, qdd)
+            return self._G_r_inv @ Q[:N_RIGID] if code == native.OK else np.full(N_RIGID, np.nan)
         M, Cqd = self.robot.dynamics(q, qd)
         return self._G_r_inv @ (M[:N_RIGID, :N_RIGID] @ u_r + Cqd[:N_RIGID])
 

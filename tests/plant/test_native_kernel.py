@@ -126,3 +126,16 @@ def test_a_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     with pytest.raises(native.KernelBuildError, match="no-such-cc"):
         native.build_kernel(tmp_path)
+
+
+def test_inverse_dynamics_is_M_qdd_plus_h_plus_K_q(kernel_folder):
+    """Eq. (19) from right to left: Q = M qdd + h + K q, for the tracker's Eq. (34)."""
+    kernel = native.load(ROBOT, folder=kernel_folder)
+    for q, qd, F in zip(*_physical_states(20)):
+        qdd = F / 100.0
+        M, h = ROBOT.dynamics(q, qd)
+        expected = M @ qdd + h + ROBOT.K @ q
+        Q, code = kernel.inverse_dynamics(q, qd, qdd)
+        assert code == native.OK
+        assert np.allclose(Q, expected, rtol=0, atol=1e-13 * np.abs(M).max() * max(1.0, np.abs(qdd).max()) * 16)
+    assert kernel.inverse_dynamics(q, qd * np.nan, qdd)[1] == native.NOT_FINITE

@@ -171,6 +171,7 @@ def _open(path: Path) -> ctypes.CDLL | None:
     pointer = ctypes.c_void_p
     library.fsr_acceleration.argtypes = [pointer] * 5
     library.fsr_advance.argtypes = [pointer] * 4 + [ctypes.c_double, ctypes.c_int, pointer]
+    library.fsr_inverse_dynamics.argtypes = [pointer] * 5
     library.fsr_energy.argtypes = [pointer] * 3
     library.fsr_energy.restype = ctypes.c_double
     return library
@@ -197,7 +198,7 @@ def _fill(field, values) -> None:
 
 
 class NativeDynamics:
-    """qdd and RK4 steps of one robot (rigid or not, with its damping) by the kernel, for one
+    """qdd, inverse dynamics, energy and RK4 steps of one robot (rigid or not, with its damping) by the kernel, for one
     configuration at a time (16,). Results equal the numpy model's to rounding."""
 
     def __init__(self, library: ctypes.CDLL, robot: Robot, rigid: bool, damping: float):
@@ -221,6 +222,13 @@ class NativeDynamics:
         (OK; NOT_DEFINITE: M is not positive definite; NOT_FINITE: a non-finite input)."""
         self._buffers[:3] = q, qd, F
         code = self._library.fsr_acceleration(self._model_address, *self._address)
+        return self._buffers[3].copy(), code
+
+    def inverse_dynamics(self, q, qd, qdd) -> tuple[np.ndarray, int]:
+        """Q = M qdd + h + K (q + damping qd) (16,) [N, N m] at q, qd (16,) for the acceleration
+        qdd (16,), and the return code (see `acceleration`)."""
+        self._buffers[:3] = q, qd, qdd
+        code = self._library.fsr_inverse_dynamics(self._model_address, *self._address)
         return self._buffers[3].copy(), code
 
     def energy(self, q, qd) -> float:

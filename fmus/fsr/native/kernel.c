@@ -133,6 +133,24 @@ int fsr_acceleration(const fsr_model *m, const double *q, const double *qd, cons
     return cholesky_solve(M, qdd, N_Q);
 }
 
+/* Inverse dynamics: the generalised force Q = M qdd + h + K (q + damping qd) (16) [N, N m]
+ * that gives the acceleration qdd at (q, qd), Eq. (19) read from right to left. */
+int fsr_inverse_dynamics(const fsr_model *m, const double *q, const double *qd, const double *qdd, double *Q)
+{
+    static const double no_load[N_Q];
+    double M[N_Q * N_Q], rhs[N_Q];
+    if (!all_finite(q, N_Q) || !all_finite(qd, N_Q) || !all_finite(qdd, N_Q))
+        return FSR_NOT_FINITE;
+    assemble(m, q, qd, no_load, M, rhs);
+    for (int i = 0; i < N_Q; ++i) {
+        double row = 0.0;
+        for (int j = 0; j < N_Q; ++j)
+            row += M[i * N_Q + j] * qdd[j];
+        Q[i] = row - rhs[i];
+    }
+    return FSR_OK;
+}
+
 /* Mechanical energy T + V [J] at (q, qd): qd^T M qd / 2 + xi^T K xi / 2, Eqs. (13)-(14). */
 double fsr_energy(const fsr_model *m, const double *q, const double *qd)
 {
