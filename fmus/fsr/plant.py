@@ -52,11 +52,13 @@ class PlantModel:
         if compiled and self.kernel is None:
             raise ValueError("the compiled kernel is not built (run `master build`) or is out of date")
         self._readings_map = _readings_map(robot)
+        self._motion = np.zeros((3, N_Q))  # q, qd, qdd of `readings`
 
     def readings(self, q, qd, qdd) -> np.ndarray:
         """The tip deflections u_i(L_i) (Eq. 10) and the sensor readings u_i(x_ij) (Eq. 11)
         of q, qd and qdd (16,): rows [m, m/s, m/s^2], columns [u_1, u_2, w_1 (5), w_2 (5)]."""
-        return np.stack((q, qd, qdd)) @ self._readings_map
+        self._motion[0], self._motion[1], self._motion[2] = q, qd, qdd
+        return self._motion @ self._readings_map
 
     def acceleration(self, q: np.ndarray, qd: np.ndarray, F: np.ndarray) -> np.ndarray:
         """qdd (16,) [m/s^2, rad/s^2, 1/s^2] at q, qd (16,) under F (16,) [N, N m]."""

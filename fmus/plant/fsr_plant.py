@@ -68,7 +68,7 @@ class Plant(ArraySlave):
         self._publish(*self.model.initial_state(self.q0, self.qd0))
 
     def step(self, current_time, step_size):
-        if not np.all(np.isfinite(self.F)):
+        if not np.isfinite(self.F).all():
             raise ValueError("the input F is not finite")
         F = self.F.copy()
         # qdd was published for the current state under the F of the last step: when F is
@@ -80,7 +80,7 @@ class Plant(ArraySlave):
     def _publish(self, q, qd):
         """Set every output from the state (q, qd) and the input held."""
         qdd = self.model.acceleration(q, qd, self.F)
-        if not np.all(np.isfinite(qdd)):
+        if not np.isfinite(qdd).all():
             raise NonFiniteStateError("the acceleration is no longer finite")
         robot = self.model.robot
         self.q[:], self.qd[:], self.qdd[:] = q, qd, qdd
@@ -90,6 +90,5 @@ class Plant(ArraySlave):
         self.w1[:], self.w1d[:] = readings[:2, 2:7]
         self.w2[:], self.w2d[:] = readings[:2, 7:]
         qbar, qbar_d = np.concatenate((q[:N_RIGID], readings[0, :2])), np.concatenate((qd[:N_RIGID], readings[1, :2]))
-        self.ye[:] = robot.end_effector(qbar)
-        self.yed[:] = robot.jacobian_bar(qbar) @ qbar_d
+        self.ye[:], self.yed[:] = robot.end_effector_motion(qbar, qbar_d)[:2]
         self.energy[0] = self.model.energy(q, qd)
