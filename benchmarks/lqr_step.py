@@ -58,7 +58,7 @@ def measure():
         t1 = time.perf_counter()
         Ahat, Bhat = vib.zero_order_hold(*vib.state_space(*matrices), T)
         t2 = time.perf_counter()
-        solution = solver.solve(Ahat, Bhat)
+        solution = solver.solve(Ahat, Bhat, k * T)
         t3 = time.perf_counter()
         Q_ee = -solution.gain @ np.concatenate([q[6:], qd[6:]])
         t4 = time.perf_counter()

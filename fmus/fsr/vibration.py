@@ -20,14 +20,18 @@ x(k) = [xi1, xi2, xi1', xi2'] (20,) [1, 1/s]:
    with -Phi_i'(L_i) M_{i+1}, so the moments supply the rest of Q_e = Q_er + Q_ee.
 
 The Riccati equation is solved by Newton's method (Hewer's iteration, in residual form)
-started from the previous sample's Khat; every solution is checked: its relative
-residual ||Res(Khat)||_F / ||Khat||_F of Eq. (57) must fall below RICCATI_TOLERANCE and
-Ahat - Bhat Kgain must be Schur stable, else (and at the first sample) scipy's
-solve_discrete_are is used and its solution checked the same way.
+started from the polynomial extrapolation of the last solutions Newton produced; every
+solution is checked: its relative residual ||Res(Khat)||_F / ||Khat||_F of Eq. (57) must
+fall below RICCATI_TOLERANCE and Ahat - Bhat Kgain must be Schur stable (a Lyapunov
+certificate, see `lyapunov_certificate`, else the eigenvalues), else (and at the first
+sample) scipy's solve_discrete_are is used and its solution checked the same way. The
+spectral radius of the closed loop, a diagnostic, is computed only when it is asked for.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
@@ -47,13 +51,19 @@ RICCATI_TOLERANCE = 1e-10
 NEWTON_STEPS = 4
 #: squarings of the Stein doubling before the closed loop is declared not Schur stable
 DOUBLING_STEPS = 40
+#: Newton solutions through which the warm start is extrapolated (a cubic): in the docking
+#: manoeuvre it needs a Newton step at 4 % of the samples at T = 1e-4 s and 35 % at 1 ms
+#: (the line through the last two accepted solutions: 50 % and 100 %)
+EXTRAPOLATION_POINTS = 4
 
 DESIGN_MODELS = {0: "Eq. (51): M_e, C_e, K_e", 1: "Eq. (64): M_e*, C_e, K_e",
                  2: "Eqs. (62)-(63): M_e*, C_e*, K_e*"}
 COMPENSATIONS = {0: "none", 1: "Eq. (50) with qdd_r(k-1)", 2: "Eq. (59) with u_r(k)"}
 STATE_SOURCES = {0: "sensor readings w, w' through Eq. (11)", 1: "q, qd"}
 
-_dgesv, _dgeev = scipy.linalg.lapack.dgesv, scipy.linalg.lapack.dgeev
+_dgesv, _dgeev, _dpotrf = (scipy.linalg.lapack.dgesv, scipy.linalg.lapack.dgeev,
+                           scipy.linalg.lapack.dpotrf)
+_EPS = np.finfo(float).eps
 _EYE_E = np.eye(N_E)
 _A_PATTERN = np.eye(N_X, k=N_E)  # the [0, I] rows of A in Eq. (54)
 
@@ -188,64 +198,129 @@ def spectral_radius(matrix) -> float:
     return float(np.hypot(real, imaginary).max())
 
 
+def lyapunov_certificate(closed, Khat) -> bool:
+    """True only if closed = Ahat - Bhat Kgain (20, 20) is Schur stable, proven without
+    eigenvalues: Khat > 0 and W = Khat - closed^T Khat closed > 0 give, for every eigenpair
+    closed v = lambda v, (1 - |lambda|^2) v* Khat v = v* W v > 0, so |lambda| < 1. Both
+    are tested by Cholesky (LAPACK dpotrf), W less an allowance for its rounding (Khat
+    ~ 1e11 cancels to W ~ 1e4): the first-order bound of the two products and the
+    difference, elementwise eps (21 |closed|^T |Khat| |closed| + |Khat|), in the Frobenius
+    norm. False proves nothing: the caller then looks at the eigenvalues.
+
+    Why it holds at a Riccati solution: with S = R + Bhat^T Khat Bhat and the gain
+    Kgain = S^-1 Bhat^T Khat Ahat of Eq. (56) (so Bhat^T Khat Ahat = S Kgain), and Res of
+    Eq. (57) = Ahat^T Khat Ahat - Khat - Kgain^T S Kgain + Q,
+        closed^T Khat closed = Ahat^T Khat Ahat - 2 Kgain^T S Kgain + Kgain^T (S - R) Kgain
+                             = Res + Khat - Q - Kgain^T R Kgain,
+    so W = Q + Kgain^T R Kgain - Res >= lambda_min(Q) - ||Res||: positive whenever Q > 0
+    and the residual is small (at 1e-10 ||Khat||, ~10 against lambda_min(Q) = 1e4). (For a
+    gain solved in floating point, r = Bhat^T Khat Ahat - S Kgain != 0 adds
+    (Kgain^T r + r^T Kgain) / 2 to W, which is why W is formed directly.)
+    """
+    if _dpotrf(Khat)[1] != 0:
+        return False
+    W = Khat - closed.T @ (Khat @ closed)
+    magnitude, weights = np.abs(closed), np.abs(Khat)
+    bound = magnitude.T @ (weights @ magnitude)
+    W.flat[::N_X + 1] -= _EPS * (21.0 * math.sqrt(np.vdot(bound, bound))
+                                 + math.sqrt(np.vdot(weights, weights)))
+    return _dpotrf(W)[1] == 0
+
+
+def extrapolate(times, values, t: float):
+    """The polynomial through (times[i], values[i]) (distinct times [s], arrays of one
+    shape) evaluated at t [s], in Lagrange form."""
+    weights = [1.0] * len(times)
+    for i, ti in enumerate(times):
+        for j, tj in enumerate(times):
+            if j != i:
+                weights[i] *= (t - tj) / (ti - tj)
+    stacked = np.array(values)
+    return np.dot(weights, stacked.reshape(len(values), -1)).reshape(stacked.shape[1:])
+
+
 @dataclass(frozen=True)
 class RiccatiSolution:
-    """Khat (20, 20) of Eq. (57), the gain Kgain (10, 20) of Eq. (56), the relative
-    residual of the returned Khat, rho = spectral radius of Ahat - Bhat Kgain, how many
-    Newton steps were taken, and whether scipy's solver was used."""
+    """Khat (20, 20) of Eq. (57), the gain Kgain (10, 20) of Eq. (56), the closed loop
+    Ahat - Bhat Kgain (20, 20), the relative residual of the returned Khat, how many Newton
+    steps were taken, and whether scipy's solver was used. `rho`, the closed loop's
+    spectral radius, is computed on first use."""
 
     Khat: np.ndarray
     gain: np.ndarray
+    closed_loop: np.ndarray
     residual: float
-    rho: float
     newton_steps: int
     used_scipy: bool
 
+    @cached_property
+    def rho(self) -> float:
+        return spectral_radius(self.closed_loop)
+
 
 class RiccatiSolver:
-    """Eq. (57) warm-started from the last solution (see the module docstring)."""
+    """Eq. (57) warm-started from the last solutions (see the module docstring)."""
 
     def __init__(self, Q, R, tolerance: float = RICCATI_TOLERANCE):
         self.Q, self.R, self.tolerance = Q, R, tolerance
         self._last: np.ndarray | None = None
-        self._previous: np.ndarray | None = None
+        #: (t, Khat) of the last EXTRAPOLATION_POINTS solutions from a Newton step or scipy
+        self._solved: list[tuple[float, np.ndarray]] = []
 
-    def solve(self, Ahat, Bhat) -> RiccatiSolution:
+    def solve(self, Ahat, Bhat, t: float, expect_rho: bool = False) -> RiccatiSolution:
+        """The solution at the design point (Ahat, Bhat) of time t [s] (the abscissa of the
+        warm start's extrapolation). expect_rho: the caller will read rho, so Schur
+        stability is tested on the eigenvalues (which give rho) rather than by the
+        certificate (which would then cost on top of them)."""
         AB = np.concatenate((Ahat, Bhat), axis=1)
-        for start in self._warm_starts():
-            solution = self._newton(AB, start)
-            if solution is not None and solution.rho < 1.0:
-                self._remember(solution.Khat)
-                return solution
-        return self._scipy(AB)
+        for start in self._warm_starts(t):
+            solution = self._newton(AB, start, by_eigenvalues=expect_rho)
+            if solution is not None:
+                break
+        else:
+            solution = self._scipy(AB)
+        self._remember(t, solution)
+        return solution
 
-    def _warm_starts(self):
-        """Newton's starting points, best first: the linear extrapolation of the last two
-        solutions (the design point moves smoothly while the robot manoeuvres: one Newton
-        step instead of 1.65 on average), then the last solution. Either way the answer is
-        accepted only on its own residual and Schur stability."""
-        if self._previous is not None:
-            yield 2.0 * self._last - self._previous
+    def _warm_starts(self, t: float):
+        """Newton's starting points, best first: the polynomial through the last solutions
+        that a Newton step (or scipy) produced, evaluated at t, then the last solution.
+        Accepted extrapolations stay out of the polynomial: their error (up to the
+        tolerance) would come back amplified (x 15 for a cubic) in the next start, and
+        would need a Newton step every other sample. Either way the answer is accepted
+        only on its own residual and Schur stability."""
+        if len(self._solved) >= 2:
+            times, values = zip(*self._solved)
+            yield extrapolate(times, values, t)
         if self._last is not None:
             yield self._last
 
-    def _remember(self, Khat) -> None:
-        self._previous, self._last = self._last, Khat
+    def _remember(self, t: float, solution: RiccatiSolution) -> None:
+        self._last = solution.Khat
+        if solution.newton_steps or solution.used_scipy:
+            kept = [(s, K) for s, K in self._solved if s != t]  # distinct times
+            self._solved = kept[1 - EXTRAPOLATION_POINTS:] + [(t, solution.Khat)]
 
-    def _newton(self, AB, Khat):
+    def _newton(self, AB, Khat, stable_only: bool = True,
+                by_eigenvalues: bool = False) -> RiccatiSolution | None:
         """Hewer's iteration in residual form: Acl = Ahat - Bhat Kgain(Khat),
         Delta = Acl^T Delta Acl + Res(Khat), Khat <- Khat + Delta; quadratic convergence.
-        AB = [Ahat Bhat] (20, 30)."""
+        AB = [Ahat Bhat] (20, 30). None unless it reaches the tolerance, with a Schur-stable
+        closed loop if stable_only (by the certificate, else or if by_eigenvalues by rho)."""
         Ahat, Bhat = AB[:, :N_X], AB[:, N_X:]
         for step in range(NEWTON_STEPS + 1):
             residual, gain = riccati_residual(AB, self.Q, self.R, Khat)
             size = relative_residual(residual, Khat)
+            closed = Ahat - Bhat @ gain
             if size < self.tolerance:
-                rho = spectral_radius(Ahat - Bhat @ gain)
-                return RiccatiSolution(Khat, gain, size, rho, step, False)
+                solution = RiccatiSolution(Khat, gain, closed, size, step, False)
+                stable = (not stable_only
+                          or (not by_eigenvalues and lyapunov_certificate(closed, Khat))
+                          or solution.rho < 1.0)
+                return solution if stable else None
             if step == NEWTON_STEPS:
                 return None
-            delta = solve_stein(Ahat - Bhat @ gain, residual)
+            delta = solve_stein(closed, residual)
             if delta is None:
                 return None
             Khat = Khat + delta
@@ -262,13 +337,11 @@ class RiccatiSolver:
         if not np.isfinite(size):
             raise LqrNumericalError("Riccati equation (57): scipy returned a non-finite Khat")
         # scipy is the reference: accept its answer, then sharpen it by Newton when it can
-        sharpened = self._newton(AB, Khat) if size >= self.tolerance else None
+        sharpened = self._newton(AB, Khat, stable_only=False) if size >= self.tolerance else None
         if sharpened is None:
-            rho = spectral_radius(Ahat - Bhat @ gain)
-            sharpened = RiccatiSolution(Khat, gain, size, rho, 0, True)
-        self._remember(sharpened.Khat)
-        return RiccatiSolution(sharpened.Khat, sharpened.gain, sharpened.residual,
-                               sharpened.rho, sharpened.newton_steps, True)
+            return RiccatiSolution(Khat, gain, Ahat - Bhat @ gain, size, 0, True)
+        return RiccatiSolution(sharpened.Khat, sharpened.gain, sharpened.closed_loop,
+                               sharpened.residual, sharpened.newton_steps, True)
 
 
 # ---------------------------------------------------------------------------- sensors, actuators
@@ -298,15 +371,21 @@ class Collocation:
 # ---------------------------------------------------------------------------- the controller
 @dataclass(frozen=True)
 class LqrOutput:
-    """One sample's result: tau (10,) [N m], Q_er (10,), Q_ee (10,) [N, N m], rho the
-    spectral radius of Ahat - Bhat Kgain of the gain in use, residual the Riccati relative
-    residual of that gain's Khat (both 0 while disabled)."""
+    """One sample's result: tau (10,) [N m], Q_er (10,), Q_ee (10,) [N, N m], residual the
+    Riccati relative residual of the gain in use, solution that gain's RiccatiSolution
+    (0 and None while disabled)."""
 
     tau: np.ndarray
     Q_er: np.ndarray
     Q_ee: np.ndarray
-    rho: float
     residual: float
+    solution: RiccatiSolution | None = None
+
+    @property
+    def rho(self) -> float:
+        """Spectral radius of Ahat - Bhat Kgain of the gain in use (0 while disabled),
+        computed on first use (once per gain)."""
+        return 0.0 if self.solution is None else self.solution.rho
 
 
 class VibrationController:
@@ -319,8 +398,7 @@ class VibrationController:
         Q, R = settings.weights()
         self.riccati = RiccatiSolver(Q, R)
         self._gain_time: float | None = None
-        self._gain = np.zeros((N_E, N_X))
-        self._rho = self._residual = 0.0
+        self._solution: RiccatiSolution | None = None  # of the gain in use
 
     def elastic_state(self, q, qd, w1, w2, w1d, w2d) -> np.ndarray:
         """x (20,) from q, qd (16,) or from the sensors, per settings.state_source."""
@@ -333,12 +411,11 @@ class VibrationController:
         return (self._gain_time is None
                 or t - self._gain_time >= self.settings.gain_update_period - 0.5 * T)
 
-    def update_gain(self, blocks: Partition, T: float, t: float) -> None:
-        """Eqs. (53)-(57) at the design point of `blocks`."""
+    def update_gain(self, blocks: Partition, T: float, t: float, expect_rho: bool = False) -> None:
+        """Eqs. (53)-(57) at the design point of `blocks` (expect_rho: RiccatiSolver.solve)."""
         A, B = state_space(*design_matrices(blocks, self.settings.design_model))
         Ahat, Bhat = zero_order_hold(A, B, T)
-        solution = self.riccati.solve(Ahat, Bhat)
-        self._gain, self._residual, self._rho = solution.gain, solution.residual, solution.rho
+        self._solution = self.riccati.solve(Ahat, Bhat, t, expect_rho)
         self._gain_time = t
 
     def compensation(self, blocks: Partition, qdd_r, u_r) -> np.ndarray:
@@ -353,22 +430,23 @@ class VibrationController:
         return qdd_r if self.settings.compensation == 1 else u_r
 
     def step(self, t: float, T: float, q, qd, qdd_r, u_r, M_joint,
-             w1=None, w2=None, w1d=None, w2d=None) -> LqrOutput:
+             w1=None, w2=None, w1d=None, w2d=None, expect_rho: bool = False) -> LqrOutput:
         """One sample at t_k = t [s] with period T [s]. q, qd (16,) (the rigid state always,
         xi when state_source = 1), qdd_r (6,) the last measured rigid acceleration, u_r (6,)
-        the tracker's command, M_joint = [M2, M3] [N m], w1, w2, w1d, w2d (5,) the sensors."""
+        the tracker's command, M_joint = [M2, M3] [N m], w1, w2, w1d, w2d (5,) the sensors;
+        expect_rho: the caller will read the output's rho (only speed depends on it)."""
         if not self.settings.enabled:
             zero = np.zeros(N_E)
-            return LqrOutput(zero, zero, zero, 0.0, 0.0)
+            return LqrOutput(zero, zero, zero, 0.0)
         q_r, qd_r = q[:N_RIGID], qd[:N_RIGID]
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: reported below
             blocks = self.design.blocks(q_r, qd_r, self.design_acceleration(qdd_r, u_r))
             if self.gain_due(t, T):
-                self.update_gain(blocks, T, t)
+                self.update_gain(blocks, T, t, expect_rho)
             x = self.elastic_state(q, qd, w1, w2, w1d, w2d)
-            Q_ee = -self._gain @ x
+            Q_ee = -self._solution.gain @ x
             Q_er = self.compensation(blocks, qdd_r, u_r)
             tau = self.collocation.moments(Q_er + Q_ee, M_joint)
         if not np.all(np.isfinite(tau)):
             raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
-        return LqrOutput(tau, Q_er, Q_ee, self._rho, self._residual)
+        return LqrOutput(tau, Q_er, Q_ee, self._solution.residual, self._solution)

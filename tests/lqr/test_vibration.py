@@ -56,8 +56,8 @@ def test_riccati_residual_and_schur_stable(design, weights, design_model):
     Ahat, Bhat, _, _ = design_point(design, design_model)
     Q, R = weights
     solver = vib.RiccatiSolver(Q, R)
-    solver.solve(*design_point(design, design_model, shift=1e-3)[:2])  # warm start elsewhere
-    solution = solver.solve(Ahat, Bhat)
+    solver.solve(*design_point(design, design_model, shift=1e-3)[:2], 0.0)  # warm start elsewhere
+    solution = solver.solve(Ahat, Bhat, T)
     assert not solution.used_scipy  # the warm-started Newton path
     KA, KB = solution.Khat @ Ahat, solution.Khat @ Bhat
     residual = (Ahat.T @ KA - solution.Khat + Q
@@ -68,12 +68,112 @@ def test_riccati_residual_and_schur_stable(design, weights, design_model):
     assert solution.rho == pytest.approx(np.abs(np.linalg.eigvals(closed)).max(), rel=1e-12)
 
 
+def test_lyapunov_identity(design, weights):
+    """Khat - Acl^T Khat Acl = Q + G^T R G - Res(G) + (G^T r + r^T G) / 2 for any symmetric
+    Khat and any gain G, Acl = Ahat - Bhat G, with Res(G) = Ahat^T Khat Ahat - Khat - Ahat^T
+    Khat Bhat G + Q (symmetrised) and r = Bhat^T Khat Ahat - (R + Bhat^T Khat Bhat) G, zero
+    for the exact gain of Eq. (56): why `lyapunov_certificate` succeeds at a solution.
+    In long double (rounding 1e-19), for a Riccati solution perturbed by 1e-3 and its gain
+    from `riccati_residual`, to 1e-18 of the terms that cancel (~ |G|^T |S| |G|; without
+    the r term: 2e-17); at a solution, in double, without r, to 1e-9."""
+    Ahat, Bhat, _, _ = design_point(design)
+    Q, R = weights
+    AB = np.concatenate((Ahat, Bhat), axis=1)
+    solution = scipy.linalg.solve_discrete_are(Ahat, Bhat, Q, R)
+    noise = np.random.default_rng(5).normal(0.0, 1e-3 * np.abs(solution).max(), solution.shape)
+    Khat = solution + noise + noise.T
+    _, gain = vib.riccati_residual(AB, Q, R, Khat)
+    A, B, K, G, Ql, Rl = (m.astype(np.longdouble) for m in (Ahat, Bhat, Khat, gain, Q, R))
+    res = A.T @ K @ A - K - (A.T @ K @ B) @ G + Ql
+    r = B.T @ K @ A - (Rl + B.T @ K @ B) @ G
+    closed = A - B @ G
+    lhs = K - closed.T @ K @ closed
+    rhs = Ql + G.T @ Rl @ G - 0.5 * (res + res.T) + 0.5 * (G.T @ r + r.T @ G)
+    cancelled = np.abs(G).T @ np.abs(B.T @ K @ B) @ np.abs(G)
+    assert np.linalg.norm(lhs - rhs) < 1e-18 * np.linalg.norm(cancelled)
+
+    residual, gain = vib.riccati_residual(AB, Q, R, solution)
+    closed = Ahat - Bhat @ gain
+    W = Q + gain.T @ R @ gain - residual
+    assert np.linalg.norm(solution - closed.T @ solution @ closed - W) < 1e-9 * np.linalg.norm(W)
+
+
+def test_lyapunov_certificate(design, weights):
+    """True for the Riccati solution's closed loop (Schur stable), False whenever Khat is
+    not positive definite or the closed loop is not Schur stable."""
+    Ahat, Bhat, _, _ = design_point(design)
+    Q, R = weights
+    Khat = scipy.linalg.solve_discrete_are(Ahat, Bhat, Q, R)
+    closed = Ahat - Bhat @ np.linalg.solve(R + Bhat.T @ Khat @ Bhat, Bhat.T @ Khat @ Ahat)
+    assert 0.99 < np.abs(np.linalg.eigvals(closed)).max() < 1.0
+    assert vib.lyapunov_certificate(closed, Khat)
+    assert not vib.lyapunov_certificate(closed, -Khat)
+    # the same Khat with a loop that grows by 1e-3 per sample
+    assert not vib.lyapunov_certificate(1.001 * closed, Khat)
+    # and a loop that decays by 1e-3, certified by the same Khat
+    assert vib.lyapunov_certificate(0.999 * closed, Khat)
+
+
+def test_extrapolate_reproduces_a_cubic():
+    times = (0.1, 0.1003, 0.1004, 0.1010)
+    coefficients = np.random.default_rng(6).normal(size=(4, 3, 2))
+
+    def cubic(t):
+        return sum(c * (t - 0.1) ** k for k, c in enumerate(coefficients))
+
+    got = vib.extrapolate(times, [cubic(t) for t in times], 0.1015)
+    assert np.allclose(got, cubic(0.1015), rtol=0, atol=1e-9)
+
+
+def test_warm_start_along_a_smooth_path(design, weights):
+    """On design points moving smoothly with t, the cubic through the last Newton solutions
+    is accepted as it stands: after four samples at most one Newton step in ten samples
+    (extrapolating from every accepted solution needed one in every sample); every answer
+    meets the tolerance and is Schur stable."""
+    Q, R = weights
+    solver = vib.RiccatiSolver(Q, R)
+    steps = []
+    for k in range(16):
+        Ahat, Bhat, _, _ = design_point(design, shift=1e-4 * k)
+        solution = solver.solve(Ahat, Bhat, k * T)
+        assert solution.residual < vib.RICCATI_TOLERANCE
+        assert np.abs(np.linalg.eigvals(Ahat - Bhat @ solution.gain)).max() < 1.0
+        steps.append(solution.newton_steps)
+    assert sum(steps[6:]) <= 1, steps
+
+
+def test_rho_only_on_demand(design, weights, monkeypatch):
+    """The Riccati solution's rho is computed when first read, once; with expect_rho the
+    stability test computes it (the certificate is then skipped)."""
+    Q, R = weights
+    calls = []
+    radius = vib.spectral_radius
+    monkeypatch.setattr(vib, "spectral_radius", lambda m: calls.append(1) or radius(m))
+    certificates = []
+    certificate = vib.lyapunov_certificate
+    monkeypatch.setattr(vib, "lyapunov_certificate",
+                        lambda *a: certificates.append(1) or certificate(*a))
+    solver = vib.RiccatiSolver(Q, R)
+    solver.solve(*design_point(design, shift=1e-3)[:2], 0.0)
+    calls.clear()
+    Ahat, Bhat, _, _ = design_point(design)
+    solution = solver.solve(Ahat, Bhat, T)
+    assert not calls and certificates
+    closed = Ahat - Bhat @ solution.gain
+    assert solution.rho == pytest.approx(np.abs(np.linalg.eigvals(closed)).max(), rel=1e-12)
+    assert solution.rho == solution.rho and len(calls) == 1
+    certificates.clear()
+    solution = solver.solve(*design_point(design, shift=-1e-3)[:2], 2 * T, expect_rho=True)
+    assert len(calls) == 2 and not certificates
+    assert solution.rho < 1.0 and len(calls) == 2
+
+
 def test_gain_equals_scipy(design, weights):
     Ahat, Bhat, _, _ = design_point(design)
     Q, R = weights
     solver = vib.RiccatiSolver(Q, R)
-    solver.solve(*design_point(design, shift=2e-3)[:2])
-    solution = solver.solve(Ahat, Bhat)
+    solver.solve(*design_point(design, shift=2e-3)[:2], 0.0)
+    solution = solver.solve(Ahat, Bhat, T)
     Khat = scipy.linalg.solve_discrete_are(Ahat, Bhat, Q, R)
     gain = np.linalg.solve(R + Bhat.T @ Khat @ Bhat, Bhat.T @ Khat @ Ahat)  # Eq. (56)
     # Eq. (57) is ill-conditioned here (Khat ~ 1e10, rho ~ 0.999): two solutions with
