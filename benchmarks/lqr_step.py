@@ -2,7 +2,8 @@
 
 Replays 300 samples (T = 1 ms) of the LQR on the plant from Eq. (67) and times each part of
 fsr.vibration (design model, discretisation, Riccati, gain, compensation and moments), the
-whole VibrationController.step, and the FMU's doStep through FMPy; then replays the first
+whole VibrationController.step, and the FMU's doStep through FMPy (none of which computes the
+closed loop's spectral radius rho: timed apart, as the first read of it); then replays the first
 0.5 s of the docking scenario (the robot manoeuvring: the design point moves every sample)
 through VibrationController.step. Prints microseconds per
 sample (median) and the machine. Run: .venv/bin/python benchmarks/lqr_step.py [--threads N]
@@ -46,7 +47,8 @@ def measure():
         qdd = plant.acceleration(q, qd, F)
 
     parts = {name: [] for name in ("design model", "discretisation", "Riccati", "gain",
-                                   "compensation", "total (parts)", "step()", "FMU doStep")}
+                                   "compensation", "total (parts)", "rho, when read", "step()",
+                                   "FMU doStep")}
     fresh = vib.VibrationController(robot, vib.LqrSettings(state_source=1),
                                     design=controller.design)
     solver = fresh.riccati
@@ -64,8 +66,11 @@ def measure():
         t4 = time.perf_counter()
         fresh.collocation.moments(fresh.compensation(blocks, qdd_r, zero) + Q_ee, np.zeros(2))
         t5 = time.perf_counter()
+        solution.rho  # computed on first use, then cached
+        t6 = time.perf_counter()
         if k:  # the first sample is scipy's cold start
-            for name, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t5 - t0)):
+            for name, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t5 - t0,
+                                        t6 - t5)):
                 parts[name].append(dt)
     whole = vib.VibrationController(robot, vib.LqrSettings(state_source=1),
                                     design=controller.design)

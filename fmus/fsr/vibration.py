@@ -177,12 +177,11 @@ def relative_residual(residual, Khat) -> float:
 def solve_stein(Acl, W):
     """X with X = Acl^T X Acl + W (20, 20), by doubling (X = sum_j Acl^jT W Acl^j);
     None when Acl is not Schur stable (the powers of Acl do not decay)."""
-    X, power = W, Acl
+    X, power = W.copy(), Acl
     for _ in range(DOUBLING_STEPS):
-        X = X + power.T @ (X @ power)
+        X += power.T @ (X @ power)
         power = power @ power
-        flat = power.ravel()
-        size = flat @ flat  # ||Acl^(2^j)||_F^2
+        size = np.vdot(power, power)  # ||Acl^(2^j)||_F^2
         if size < 1e-18:
             return X + power.T @ (X @ power)
         if not size < 1e24:
