@@ -217,11 +217,24 @@ def slots(plan: RunPlan) -> dict[str, int]:
     return {name: index for index, name in enumerate(plan.variables)}
 
 
+def _observed(variables: Sequence[str], observers: Sequence[Observer]) -> set[str] | None:
+    """The variables some observer reads; None when one reads every one."""
+    observed: set[str] = set()
+    for observer in observers:
+        columns = observer.columns(variables)
+        if columns is None:
+            return None
+        observed.update(columns)
+    return observed
+
+
 def run(plan: RunPlan, observers: Sequence[Observer] = ()) -> Outcome:
     """Run the plan to its stop time (or until an FMU fails, an observer asks to stop, or
-    the user interrupts) and return how it ended; every observer sees on_end."""
+    the user interrupts) and return how it ended; every observer sees on_end. The value
+    vector holds what the observers read and what the connections carry (Observer.columns)."""
     started = clock.perf_counter()
     experiment = plan.experiment
+    plan = plan.recording(_observed(plan.variables, observers))
     for observer in observers:
         observer.on_start(plan.description, plan.variables, experiment)
     log = shared_fmu_log()

@@ -68,10 +68,13 @@ class RunRecord(Observer):
         self._table = np.zeros((0, 0))
         self._count = 0
 
-    def on_start(self, system, variables, experiment):
+    def columns(self, variables):
         wanted = set(ERROR_COLUMNS) | set(TIP_COLUMNS)
-        self._index = np.array([i for i, v in enumerate(variables)
-                                if v in wanted or v.startswith(COMMAND_PREFIXES)], dtype=int)
+        return [v for v in variables if v in wanted or v.startswith(COMMAND_PREFIXES)]
+
+    def on_start(self, system, variables, experiment):
+        wanted = set(self.columns(variables))
+        self._index = np.array([i for i, v in enumerate(variables) if v in wanted], dtype=int)
         self.names = [variables[i] for i in self._index]
         self._times = np.zeros(experiment.steps + 1)
         self._table = np.zeros((experiment.steps + 1, len(self.names)))
@@ -118,6 +121,9 @@ class _RecordView(Observer):
         self.record = record
         self.outcome: Outcome | None = None
         self.step_size = 0.0
+
+    def columns(self, variables):
+        return ()  # the record reads them
 
     def on_start(self, system, variables, experiment):
         self.step_size = experiment.step_size
@@ -185,6 +191,11 @@ class DivergenceDetector(Observer):
         self._tips = np.zeros(0, dtype=int)
         self._watched = False
         self._step_size = 0.0
+
+    def columns(self, variables):
+        """The tips; a non-finite value is looked for in every column the run records (at
+        least every output that feeds a connection)."""
+        return [v for v in variables if v in TIP_COLUMNS]
 
     def on_start(self, system, variables, experiment):
         self._variables, self._step_size = variables, experiment.step_size

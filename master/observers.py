@@ -1,6 +1,9 @@
 """Observers of a run: the engine hands each of them every row and the outcome.
 
 Interface (subclass Observer, override what you need):
+* ``columns(variables) -> names | None`` first: which of the run's ``instance.variable``
+  names the observer reads; None (the default) means all. The master reads from the FMUs
+  only what some observer asks for, plus what the connections carry;
 * ``on_start(system, variables, experiment)`` before any FMU is instantiated: the
   SystemDescription, the names ``instance.variable`` of the value vector, and the
   Experiment (start, stop, step (s), steps, algorithm);
@@ -20,7 +23,7 @@ import os
 import re
 import sys
 import time as clock
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -40,6 +43,10 @@ class Observer:
     """No-op base; see the module docstring for the protocol."""
 
     name = "observer"
+
+    def columns(self, variables: Sequence[str]) -> Collection[str] | None:
+        """The names of `variables` this observer reads in on_step; None: every one."""
+        return None
 
     def on_start(self, system: SystemDescription, variables: Sequence[str], experiment: Experiment) -> None:
         """Called once before instantiation."""
@@ -92,6 +99,9 @@ class CsvWriter(Observer):
         self._file = None
         self.rows_written = 0
 
+    def columns(self, variables):
+        return [variables[i] for i in select_columns(variables, self.patterns, "--output")]
+
     def on_start(self, system, variables, experiment):
         self._columns = select_columns(variables, self.patterns, "--output")
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -143,6 +153,9 @@ class Progress(Observer):
         self._bar = None
         self._count = 0
 
+    def columns(self, variables):
+        return ()
+
     def on_start(self, system, variables, experiment):
         if self.enabled:
             from tqdm import tqdm
@@ -174,6 +187,9 @@ class PlotWriter(Observer):
         self._rows: list[np.ndarray] = []
         self._count = 0
         self.files: list[str] = []
+
+    def columns(self, variables):
+        return [variables[i] for i in select_columns(variables, self.patterns, "--plot")]
 
     def on_start(self, system, variables, experiment):
         self._groups = [select_columns(variables, [pattern], "--plot") for pattern in self.patterns]
@@ -224,6 +240,9 @@ class SummaryWriter(Observer):
         self.path, self.sources = path, tuple(sources)
         self._experiment = None
         self._system = None
+
+    def columns(self, variables):
+        return ()
 
     def on_start(self, system, variables, experiment):
         self._system, self._experiment = system.name, experiment

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass, field
+from collections.abc import Collection
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .algorithms import ALGORITHMS, AlgebraicLoopError, Edge, algorithm_named
@@ -82,6 +83,16 @@ class RunPlan:
     def variables(self) -> tuple[str, ...]:
         """Names ``instance.variable`` of the value vector, in order."""
         return tuple(f"{name}.{v.name}" for name in self.order for v in self.recorded[name])
+
+    def recording(self, names: Collection[str] | None) -> "RunPlan":
+        """This plan recording only `names` (``instance.variable``) and the outputs that feed
+        a connection (the exchange reads them from the value vector); None: all."""
+        if names is None:
+            return self
+        kept = set(names) | {c.connection.start for c in self.couplings}
+        recorded = {name: tuple(v for v in variables if f"{name}.{v.name}" in kept)
+                    for name, variables in self.recorded.items()}
+        return replace(self, recorded=recorded)
 
 
 def read_scenario(scenario: Path, workdir: Path) -> SystemDescription:

@@ -199,3 +199,33 @@ def test_outcome_accounts_for_time_inside_fmus(kit, chain, fmu_dir, tmp_path):
     assert 0 < outcome.stepping_fmu_time_s < outcome.stepping_wall_time_s < outcome.wall_time_s
     assert outcome.overhead_per_step_s == pytest.approx(
         (outcome.stepping_wall_time_s - outcome.stepping_fmu_time_s) / 10)
+
+
+class Reads(Observer):
+    """Asks for `wanted` and keeps what it is shown."""
+
+    def __init__(self, wanted):
+        self.wanted, self.variables, self.rows = wanted, (), []
+
+    def columns(self, variables):
+        return self.wanted
+
+    def on_start(self, system, variables, experiment):
+        self.variables = tuple(variables)
+
+    def on_step(self, time, values):
+        self.rows.append(dict(zip(self.variables, values.tolist())))
+
+
+def test_only_what_observers_read_and_connections_carry_is_recorded(kit, chain, fmu_dir, tmp_path):
+    plan = prepare(chain.write(tmp_path / "s", fmu_dir), tmp_path / "w", RunOptions())
+    assert "integrator.x" in plan.variables and "gain.u" in plan.variables  # outputs and inputs
+    observer = Reads(["integrator.x"])
+    outcome = master.engine.run(plan, [observer])
+    assert outcome.status == "completed"
+    # the one asked for, and the two outputs that feed connections (clock.t, gain.y)
+    assert set(observer.variables) == {"integrator.x", "clock.t", "gain.y"}
+    assert [row["integrator.x"] for row in observer.rows][-1] == pytest.approx(2 * sum(0.1 * k * 0.1 for k in range(10)))
+    everything = Reads(None)
+    master.engine.run(plan, [observer, everything])
+    assert everything.variables == plan.variables
