@@ -94,7 +94,7 @@ class CsvWriter(Observer):
         self._columns: list[int] = []
         self._pending: list[str] = []
         self._row = 0
-        self._last_line: str | None = None
+        self._last_row: tuple[float, np.ndarray] | None = None  # a row skipped by `every`
         self._flushed_at = 0.0
         self._file = None
         self.rows_written = 0
@@ -111,12 +111,11 @@ class CsvWriter(Observer):
         self._file.flush()
 
     def on_step(self, time, values):
-        line = ",".join(map(repr, [time, *values[self._columns].tolist()]))
         if self._row % self.every == 0:
-            self._pending.append(line)
-            self._last_line = None
-        else:
-            self._last_line = line
+            self._pending.append(_csv_line(time, values[self._columns]))
+            self._last_row = None
+        else:  # formatted only if it turns out to be the last row (formatting is the cost)
+            self._last_row = time, values[self._columns]
         self._row += 1
         if clock.monotonic() - self._flushed_at > FLUSH_SECONDS:
             self._flush()
@@ -125,8 +124,8 @@ class CsvWriter(Observer):
     def on_end(self, outcome):
         if self._file is None:
             return
-        if self._last_line is not None:
-            self._pending.append(self._last_line)
+        if self._last_row is not None:
+            self._pending.append(_csv_line(*self._last_row))
         self._flush()
         self._file.close()
 
@@ -140,6 +139,11 @@ class CsvWriter(Observer):
 
     def metrics(self):
         return {"file": self.path.name, "rows": self.rows_written, "columns": len(self._columns) + 1}
+
+
+def _csv_line(time: float, values: np.ndarray) -> str:
+    """One CSV row: shortest round-trip decimals (repr)."""
+    return ",".join(map(repr, [time, *values.tolist()]))
 
 
 class Progress(Observer):
