@@ -229,3 +229,10 @@ def test_only_what_observers_read_and_connections_carry_is_recorded(kit, chain, 
     everything = Reads(None)
     master.engine.run(plan, [observer, everything])
     assert everything.variables == plan.variables
+
+
+def test_every_nth_row_and_the_last_one_are_written(kit, chain, fmu_dir, tmp_path):
+    kit.simulate(chain.write(tmp_path / "s", fmu_dir), tmp_path / "out", every=3)
+    header, rows = kit.read_results(tmp_path / "out" / "results.csv")
+    assert kit.column(header, rows, "time") == pytest.approx([0.0, 0.3, 0.6, 0.9, 1.0])
+    assert kit.column(header, rows, "clock.t")[-1] == pytest.approx(0.9)  # the row at t = 1 s itself
