@@ -75,3 +75,27 @@ def test_a_broken_fmu_script_fails_the_build_with_one_line_and_code_2(tmp_path):
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert done.stderr.startswith(f"master: building {script}: ")
     assert not (tmp_path / "out" / "fmus" / "tracker.fmu").exists()
+
+
+def test_the_plant_fmu_carries_the_compiled_kernel_of_its_sources(built):
+    with zipfile.ZipFile(built / "fmus" / "plant.fmu") as fmu:
+        members = set(fmu.namelist())
+        assert {"resources/fsr/native/libfsr_kernel.so", "resources/fsr/native/kernel.c"} <= members
+        header = fmu.read("resources/fsr/native/scalar_generated.h").decode()
+    from fsr import native
+    assert native.source_digest() in header
+
+
+def test_without_a_c_compiler_the_build_warns_and_packs_no_kernel(tmp_path, monkeypatch):
+    repo = tmp_path / "repo"
+    shutil.copytree(REPO / "fmus", repo / "fmus", ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+    (repo / "ssp").mkdir()
+    monkeypatch.setenv("CC", str(tmp_path / "no-compiler"))
+    done = master_command("build", "--repo", str(repo), "--out", str(tmp_path / "out"), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert done.stderr.startswith("master build: warning: the plant's compiled kernel was not built (")
+    assert "no-compiler" in done.stderr and "numpy" in done.stderr
+    with zipfile.ZipFile(tmp_path / "out" / "fmus" / "plant.fmu") as fmu:
+        assert "resources/fsr/native/libfsr_kernel.so" not in fmu.namelist()
+    assert validate_fmu(str(tmp_path / "out" / "fmus" / "plant.fmu")) == []
