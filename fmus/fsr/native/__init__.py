@@ -2,7 +2,7 @@
 
 Python spends about 19 us on one evaluation of qdd (16,) (numpy's per-call cost and float
 arithmetic), so a 1 ms sample at the accuracy-driven internal step (16 evaluations) costs
-0.3 ms. The kernel does the same arithmetic in C (about 2 us per evaluation) without a second
+0.3 ms. The kernel does the same arithmetic in C (about 3 us per evaluation) without a second
 copy of the model: the scalar formulas of robot.py (`Robot._pose_from`, `_mass_coefficients`,
 `_velocity_coefficients_from`, Eqs. R3-R7) are traced, operation by operation, into C
 statements (`scalar_source`), and every table (modal functionals, the mass-entry map of R5,
