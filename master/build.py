@@ -7,7 +7,7 @@ built FMU is checked with fmpy.validation.validate_fmu; a problem fails the buil
 
 Before packing, the plant's compiled kernel (`fsr.native`: Eq. (19) and its RK4 steps in C,
 generated from robot.py) is compiled into fmus/fsr/native/, so that the FMUs carry it. With
-no C compiler the FMUs are built without it and run the same model in numpy, about ten
+no C compiler the FMUs are built without it and run the same model in numpy, about eight
 times slower; `build_fmus` then warns, saying why.
 
 A BuildError is a master.errors.MasterError: what fails a build is its input (a broken FMU
@@ -56,7 +56,7 @@ def build_kernel(fmus_dir: Path) -> str | None:
         return None
     last_line = (result.stderr.strip().splitlines() or ["no message"])[-1]
     return (f"the plant's compiled kernel was not built ({last_line}); the plant FMU will run "
-            "the same model in numpy, about ten times slower")
+            "the same model in numpy, about eight times slower")
 
 
 def warn_on_stderr(message: str) -> None:

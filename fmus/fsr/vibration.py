@@ -266,14 +266,12 @@ class RiccatiSolver:
         #: (t, Khat) of the last EXTRAPOLATION_POINTS solutions from a Newton step or scipy
         self._solved: list[tuple[float, np.ndarray]] = []
 
-    def solve(self, Ahat, Bhat, t: float, expect_rho: bool = False) -> RiccatiSolution:
+    def solve(self, Ahat, Bhat, t: float) -> RiccatiSolution:
         """The solution at the design point (Ahat, Bhat) of time t [s] (the abscissa of the
-        warm start's extrapolation). expect_rho: the caller will read rho, so Schur
-        stability is tested on the eigenvalues (which give rho) rather than by the
-        certificate (which would then cost on top of them)."""
+        warm start's extrapolation)."""
         AB = np.concatenate((Ahat, Bhat), axis=1)
         for start in self._warm_starts(t):
-            solution = self._newton(AB, start, by_eigenvalues=expect_rho)
+            solution = self._newton(AB, start)
             if solution is not None:
                 break
         else:
@@ -300,12 +298,11 @@ class RiccatiSolver:
             kept = [(s, K) for s, K in self._solved if s != t]  # distinct times
             self._solved = kept[1 - EXTRAPOLATION_POINTS:] + [(t, solution.Khat)]
 
-    def _newton(self, AB, Khat, stable_only: bool = True,
-                by_eigenvalues: bool = False) -> RiccatiSolution | None:
+    def _newton(self, AB, Khat, stable_only: bool = True) -> RiccatiSolution | None:
         """Hewer's iteration in residual form: Acl = Ahat - Bhat Kgain(Khat),
         Delta = Acl^T Delta Acl + Res(Khat), Khat <- Khat + Delta; quadratic convergence.
         AB = [Ahat Bhat] (20, 30). None unless it reaches the tolerance, with a Schur-stable
-        closed loop if stable_only (by the certificate, else or if by_eigenvalues by rho)."""
+        closed loop if stable_only (by the certificate, else by rho)."""
         Ahat, Bhat = AB[:, :N_X], AB[:, N_X:]
         for step in range(NEWTON_STEPS + 1):
             residual, gain = riccati_residual(AB, self.Q, self.R, Khat)
@@ -313,9 +310,7 @@ class RiccatiSolver:
             closed = Ahat - Bhat @ gain
             if size < self.tolerance:
                 solution = RiccatiSolution(Khat, gain, closed, size, step, False)
-                stable = (not stable_only
-                          or (not by_eigenvalues and lyapunov_certificate(closed, Khat))
-                          or solution.rho < 1.0)
+                stable = not stable_only or lyapunov_certificate(closed, Khat) or solution.rho < 1.0
                 return solution if stable else None
             if step == NEWTON_STEPS:
                 return None
@@ -410,11 +405,11 @@ class VibrationController:
         return (self._gain_time is None
                 or t - self._gain_time >= self.settings.gain_update_period - 0.5 * T)
 
-    def update_gain(self, blocks: Partition, T: float, t: float, expect_rho: bool = False) -> None:
-        """Eqs. (53)-(57) at the design point of `blocks` (expect_rho: RiccatiSolver.solve)."""
+    def update_gain(self, blocks: Partition, T: float, t: float) -> None:
+        """Eqs. (53)-(57) at the design point of `blocks`."""
         A, B = state_space(*design_matrices(blocks, self.settings.design_model))
         Ahat, Bhat = zero_order_hold(A, B, T)
-        self._solution = self.riccati.solve(Ahat, Bhat, t, expect_rho)
+        self._solution = self.riccati.solve(Ahat, Bhat, t)
         self._gain_time = t
 
     def compensation(self, blocks: Partition, qdd_r, u_r) -> np.ndarray:
@@ -429,11 +424,10 @@ class VibrationController:
         return qdd_r if self.settings.compensation == 1 else u_r
 
     def step(self, t: float, T: float, q, qd, qdd_r, u_r, M_joint,
-             w1=None, w2=None, w1d=None, w2d=None, expect_rho: bool = False) -> LqrOutput:
+             w1=None, w2=None, w1d=None, w2d=None) -> LqrOutput:
         """One sample at t_k = t [s] with period T [s]. q, qd (16,) (the rigid state always,
         xi when state_source = 1), qdd_r (6,) the last measured rigid acceleration, u_r (6,)
-        the tracker's command, M_joint = [M2, M3] [N m], w1, w2, w1d, w2d (5,) the sensors;
-        expect_rho: the caller will read the output's rho (only speed depends on it)."""
+        the tracker's command, M_joint = [M2, M3] [N m], w1, w2, w1d, w2d (5,) the sensors."""
         if not self.settings.enabled:
             zero = np.zeros(N_E)
             return LqrOutput(zero, zero, zero, 0.0)
@@ -441,7 +435,7 @@ class VibrationController:
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: reported below
             blocks = self.design.blocks(q_r, qd_r, self.design_acceleration(qdd_r, u_r))
             if self.gain_due(t, T):
-                self.update_gain(blocks, T, t, expect_rho)
+                self.update_gain(blocks, T, t)
             x = self.elastic_state(q, qd, w1, w2, w1d, w2d)
             Q_ee = -self._solution.gain @ x
             Q_er = self.compensation(blocks, qdd_r, u_r)

@@ -5,10 +5,7 @@ its outputs over [t_k, t_k+1) (outputs depend on every input: FEEDTHROUGH).
 
 The output `rho` (the closed loop's spectral radius, a diagnostic: an eigenvalue solve of
 about 30 us, a fifth of the sample) is computed when a getReal asks for it, at most once per
-step; a master that does not read it does not pay for it. One that read it after the last
-step is expected to read it again: the Riccati solution's Schur stability is then tested
-on those eigenvalues, not by the cheaper Lyapunov certificate that would come on top of
-them (fsr.vibration.RiccatiSolver.solve).
+step; a master that does not read it does not pay for it.
 
 The joint torques of the tracker are the inputs `M2` and `M3` [N m] (F[5], F[6] of the
 tracker): they load the elastic coordinates with -Phi_i'(L_i) M_{i+1}, which tau accounts for.
@@ -55,8 +52,7 @@ class Lqr(ArraySlave):
         self._rho_vr = len(self.vars)  # the value reference real_scalar gives rho
         self.rho = self.real_scalar("rho", _OUT, "spectral radius of Ahat - Bhat Kgain of the "
                                     "gain in use (1); 0 when disabled")
-        self._rho_due = False   # rho of the last step not yet computed (see get_real)
-        self._rho_read = False  # rho was read since the last step
+        self._rho_due = False  # rho of the last step not yet computed (see get_real)
         self.riccati_residual = self.real_scalar(
             "riccati_residual", _OUT, "relative residual ||Res||_F/||Khat||_F of Eq. (57) "
             "for the gain in use (1); 0 when disabled")
@@ -92,14 +88,13 @@ class Lqr(ArraySlave):
     def step(self, current_time, step_size):
         out = self.controller.step(
             current_time, step_size, self.q, self.qd, self.qdd, self.u_r,
-            np.array([self.M2[0], self.M3[0]]), self.w1, self.w2, self.w1d, self.w2d,
-            expect_rho=self._rho_read)
+            np.array([self.M2[0], self.M3[0]]), self.w1, self.w2, self.w1d, self.w2d)
         self.tau[:], self.Q_er[:], self.Q_ee[:] = out.tau, out.Q_er, out.Q_ee
         self.riccati_residual[0] = out.residual
-        self._output, self._rho_due, self._rho_read = out, True, False
+        self._output, self._rho_due = out, True
 
     def get_real(self, vrs):
         if self._rho_due and self._rho_vr in vrs:
             self.rho[0] = self._output.rho
-            self._rho_due, self._rho_read = False, True
+            self._rho_due = False
         return super().get_real(vrs)

@@ -13,7 +13,7 @@ from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
 from fsr.plant import DEFAULT_H_MAX, NonFiniteStateError, PlantModel
-from fsr.robot import N_Q, N_RIGID, paper_initial_state
+from fsr.robot import N_Q, paper_initial_state
 
 PARAMETER = Fmi2Causality.parameter
 INPUT = Fmi2Causality.input
@@ -89,6 +89,5 @@ class Plant(ArraySlave):
         self.u_tip[:], self.u_tip_d[:], self.u_tip_dd[:] = readings[:, :2]
         self.w1[:], self.w1d[:] = readings[:2, 2:7]
         self.w2[:], self.w2d[:] = readings[:2, 7:]
-        qbar, qbar_d = np.concatenate((q[:N_RIGID], readings[0, :2])), np.concatenate((qd[:N_RIGID], readings[1, :2]))
-        self.ye[:], self.yed[:] = robot.end_effector_motion(qbar, qbar_d)[:2]
+        self.ye[:], self.yed[:] = robot.end_effector_motion(*robot.qbar(q, qd))[:2]
         self.energy[0] = self.model.energy(q, qd)

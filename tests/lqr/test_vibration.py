@@ -143,8 +143,8 @@ def test_warm_start_along_a_smooth_path(design, weights):
 
 
 def test_rho_only_on_demand(design, weights, monkeypatch):
-    """The Riccati solution's rho is computed when first read, once; with expect_rho the
-    stability test computes it (the certificate is then skipped)."""
+    """The Riccati solution's rho is computed when first read, once: the stability test
+    of an accepted solution is the certificate."""
     Q, R = weights
     calls = []
     radius = vib.spectral_radius
@@ -162,10 +162,6 @@ def test_rho_only_on_demand(design, weights, monkeypatch):
     closed = Ahat - Bhat @ solution.gain
     assert solution.rho == pytest.approx(np.abs(np.linalg.eigvals(closed)).max(), rel=1e-12)
     assert solution.rho == solution.rho and len(calls) == 1
-    certificates.clear()
-    solution = solver.solve(*design_point(design, shift=-1e-3)[:2], 2 * T, expect_rho=True)
-    assert len(calls) == 2 and not certificates
-    assert solution.rho < 1.0 and len(calls) == 2
 
 
 def test_gain_equals_scipy(design, weights):
