@@ -1,4 +1,4 @@
-"""Wall time of the robot's closed loop (issue 5 and issue 6 speed), with the time spent inside
+"""Wall time of the robot's closed loop, with the time spent inside
 each FMU and the master's own overhead per step, on this machine.
 
 usage: python benchmarks/loop_speed.py [--ssp-dir build/ssp] [--fine] [--csv]
@@ -25,7 +25,8 @@ from pathlib import Path
 import scipy.linalg  # noqa: F401 -- load scipy's own OpenBLAS now, so that threadpool_limits covers it
 from threadpoolctl import threadpool_limits
 
-from master.engine import Outcome, run
+from master.engine import run
+from master.outcome import Outcome
 from master.observers import CsvWriter
 from master.plan import RunOptions, prepare
 

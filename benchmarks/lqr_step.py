@@ -30,7 +30,7 @@ def measure():
     from fsr import vibration as vib
     from fsr.plant import PlantModel
     from fsr.robot import Robot, paper_initial_state
-    from master.build import build_fmus, repository_root
+    from fsr_cosim.build import build_fmus, repository_root
 
     robot = Robot()
     plant = PlantModel(robot)
@@ -117,9 +117,9 @@ def docking_replay(robot, design) -> list[float]:
     the plant state of the row at t_k with the tracker commands computed at t_k (held in the
     row at t_k+1, docs/master.md)."""
     from fsr import vibration as vib
-    from master.build import build_fmus, repository_root
+    from fsr_cosim.build import build_fmus, repository_root
     from master.cli import main as master
-    from master.figures import read_run
+    from fsr_cosim.figures import read_run
     from master.pack import pack_scenario
 
     repo = repository_root()

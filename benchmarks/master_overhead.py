@@ -16,7 +16,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from master.cli import parse_override
+from master.plan import parse_override
 from master.engine import run
 from master.observers import CsvWriter
 from master.plan import RunOptions, prepare

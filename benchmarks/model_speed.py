@@ -76,7 +76,7 @@ def fmu_wall_time() -> tuple[float, float] | None:
     runs in this process), None if it does not build."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    from master.build import build_fmus
+    from fsr_cosim.build import build_fmus
 
     with tempfile.TemporaryDirectory() as tmp:
         try:

@@ -14,7 +14,7 @@ from fmpy.fmi2 import FMU2Slave
 from fsr.robot import Robot, paper_initial_state
 from fsr.target import Eq66Trajectory
 from fsr.tracking import Measurement, TrackerSettings, TrackingLaw
-from master.build import build_fmus, repository_root
+from fsr_cosim.build import build_fmus, repository_root
 
 INPUTS = (("yt", 3), ("ytd", 3), ("ytdd", 3), ("q", 6), ("qd", 6), ("u_tip", 2), ("u_tip_d", 2),
           ("u_tip_dd", 2))

@@ -15,6 +15,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
+from graphlib import CycleError, TopologicalSorter
 from typing import ClassVar, Protocol
 
 import numpy as np
@@ -110,72 +111,53 @@ def algorithm_named(name: str) -> Algorithm:
 def dependency_order(names: Sequence[str], edges: Sequence[Edge]) -> tuple[str, ...]:
     """Topological order of `names` under the sampled edges and, where they agree with them,
     the state-edge preferences; ties keep the declaration order."""
-    successors: dict[str, set[str]] = {name: set() for name in names}
+    predecessors: dict[str, set[str]] = {name: set() for name in names}
     for edge in edges:
-        if edge.sampled and edge.start != edge.end:
-            successors[edge.start].add(edge.end)
-    cycle = _find_cycle(names, successors) or _self_loop(edges)
-    if cycle:
-        raise AlgebraicLoopError(cycle)
+        if edge.sampled:
+            if edge.start == edge.end:
+                raise AlgebraicLoopError([edge.start, edge.start])
+            predecessors[edge.end].add(edge.start)
+    _check_acyclic(names, predecessors)
     for edge in edges:
-        if not edge.sampled and edge.start != edge.end and not _reaches(successors, edge.start, edge.end):
-            successors[edge.end].add(edge.start)
-    return _kahn(names, successors)
+        if not edge.sampled and edge.start != edge.end and not _reaches(predecessors, edge.start, edge.end):
+            predecessors[edge.start].add(edge.end)
+    return _in_declaration_order(names, predecessors)
 
 
-def _self_loop(edges: Sequence[Edge]) -> list[str]:
-    loop = next((edge for edge in edges if edge.sampled and edge.start == edge.end), None)
-    return [loop.start, loop.start] if loop else []
+def _check_acyclic(names: Sequence[str], predecessors: dict[str, set[str]]) -> None:
+    """AlgebraicLoopError naming one cycle in the direction of the data, [a, b, ..., a]."""
+    try:
+        TopologicalSorter(predecessors).prepare()
+    except CycleError as error:
+        cycle = list(reversed(error.args[1]))  # graphlib lists each node's predecessor after it
+        start = min(range(len(cycle) - 1), key=lambda i: names.index(cycle[i]))
+        raise AlgebraicLoopError(cycle[start:-1] + cycle[:start + 1]) from error
 
 
-def _reaches(successors: dict[str, set[str]], source: str, target: str) -> bool:
-    seen, stack = set(), [source]
+def _reaches(predecessors: dict[str, set[str]], source: str, target: str) -> bool:
+    """Whether data flows from `source` to `target` along the edges so far."""
+    seen, stack = set(), [target]
     while stack:
         node = stack.pop()
-        if node == target:
+        if node == source:
             return True
         if node not in seen:
             seen.add(node)
-            stack.extend(successors[node])
+            stack.extend(predecessors[node])
     return False
 
 
-def _find_cycle(names: Sequence[str], successors: dict[str, set[str]]) -> list[str]:
-    """One cycle as [a, b, ..., a], or [] when the graph is acyclic."""
-    state: dict[str, int] = {}  # 1: on the current path, 2: done
-    path: list[str] = []
-
-    def visit(node: str) -> list[str]:
-        state[node] = 1
-        path.append(node)
-        for successor in sorted(successors[node], key=names.index):
-            if state.get(successor) == 1:
-                return path[path.index(successor):] + [successor]
-            if successor not in state and (cycle := visit(successor)):
-                return cycle
-        path.pop()
-        state[node] = 2
-        return []
-
-    for name in names:
-        if name not in state and (found := visit(name)):
-            return found
-    return []
-
-
-def _kahn(names: Sequence[str], successors: dict[str, set[str]]) -> tuple[str, ...]:
-    indegree = {name: 0 for name in names}
-    for targets in successors.values():
-        for target in targets:
-            indegree[target] += 1
-    ready = [name for name in names if indegree[name] == 0]
+def _in_declaration_order(names: Sequence[str], predecessors: dict[str, set[str]]) -> tuple[str, ...]:
+    """graphlib's topological order, taking among the ready instances the first declared."""
+    position = {name: index for index, name in enumerate(names)}
+    sorter = TopologicalSorter(predecessors)
+    sorter.prepare()
+    ready: list[str] = []
     order = []
-    while ready:
-        node = min(ready, key=names.index)
+    while sorter.is_active():
+        ready.extend(sorter.get_ready())
+        node = min(ready, key=position.__getitem__)
         ready.remove(node)
         order.append(node)
-        for target in successors[node]:
-            indegree[target] -= 1
-            if indegree[target] == 0:
-                ready.append(target)
+        sorter.done(node)
     return tuple(order)

@@ -6,15 +6,22 @@ then for k = 0 .. n-1 the algorithm's step from t_k = t0 + k*T, then terminate, 
 freeInstance always, also after a failure. A call that returns Discard, Error or Fatal
 ends the run cleanly: the instances that may still be terminated are, all are freed, the
 observers see the outcome, and the FMU's own log messages are quoted in the message.
+
+SIGINT and SIGTERM during a run (in the main thread) are deferred: the handler only notes
+the signal, and the run stops at the end of the communication step under way, never inside
+FMU code, with the status INTERRUPTED and the signal's name.
 """
 from __future__ import annotations
 
 import ctypes
 import logging
+import signal
+import threading
 import time as clock
 from collections import defaultdict
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
@@ -26,44 +33,14 @@ from fmpy.logging import addLoggerProxy
 from .algorithms import Algorithm, algorithm_named
 from .errors import FmuStatusError
 from .observers import Observer
-from .plan import Coupling, RunPlan
+from .outcome import (COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, FmuFailure,
+                      Outcome)
+from .plan import RunPlan
 
 STATUS_LABELS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 FMU_LOGGER = logging.getLogger("master.fmu")
-FMU_LOGGER.addHandler(logging.NullHandler())  # the CLI adds <out>/fmu.log
-
-COMPLETED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, INTERRUPTED = (
-    "completed", "stopped by FMU", "stopped by observer", "interrupted")
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """How a run ended. `time` (s) is the last time with a complete row; `wall_time_s` the
-    run's wall time, `fmu_time_s` the wall time spent inside each instance's FMI calls."""
-
-    status: str
-    time: float
-    message: str
-    steps: int
-    wall_time_s: float
-    fmu_time_s: dict[str, float] = field(default_factory=dict)
-    stepping_wall_time_s: float = 0.0
-    stepping_fmu_time_s: float = 0.0
-
-    @property
-    def master_time_s(self) -> float:
-        """Wall time not spent inside FMI calls (s): the master's own overhead."""
-        return self.wall_time_s - sum(self.fmu_time_s.values())
-
-    @property
-    def overhead_per_step_s(self) -> float:
-        """Wall time per step (s) of the stepping loop not spent inside FMI calls (observers
-        included): the master's own cost of a step, without the one-off start and end."""
-        return (self.stepping_wall_time_s - self.stepping_fmu_time_s) / max(self.steps, 1)
-
-    def as_dict(self) -> dict:
-        return asdict(self) | {"master_time_s": self.master_time_s,
-                               "overhead_per_step_s": self.overhead_per_step_s}
+FMU_LOGGER.addHandler(logging.NullHandler())  # run_scenario adds <out>/fmu.log
+DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class FmuLog:
@@ -71,7 +48,7 @@ class FmuLog:
     asked, and forwards it to the ``master.fmu`` Python logger."""
 
     def __init__(self):
-        self._pending: dict[str, list[str]] = defaultdict(list)
+        self._pending: dict[str, list[tuple[str, str]]] = defaultdict(list)
         self.callbacks = fmi2CallbackFunctions()
         self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
@@ -80,18 +57,20 @@ class FmuLog:
 
     def _log(self, _environment, instance: bytes, status: int, category: bytes, message: bytes) -> None:
         name = (instance or b"?").decode("utf-8", "replace")
+        kind = (category or b"").decode("utf-8", "replace")
         text = " ".join((message or b"").decode("utf-8", "replace").split())
         label = STATUS_LABELS[status] if 0 <= status < len(STATUS_LABELS) else str(status)
         FMU_LOGGER.log(logging.WARNING if status > 0 else logging.INFO, "%s [%s] %s", name, label, text)
         if status > 0:
-            self._pending[name].append(text)
+            self._pending[name].append((kind, text))
 
     def clear(self) -> None:
         """Forget what earlier runs left."""
         self._pending.clear()
 
-    def take(self, instance: str) -> tuple[str, ...]:
-        """Warnings and errors `instance` logged since the last take."""
+    def take(self, instance: str) -> tuple[tuple[str, str], ...]:
+        """The (category, message) of the warnings and errors `instance` logged since the
+        last take."""
         return tuple(self._pending.pop(instance, []))
 
 
@@ -109,13 +88,14 @@ class Instance:
     def __init__(self, name: str, plan: RunPlan, slot_of: dict[str, int], log: FmuLog):
         fmu = plan.fmus[name]
         self.name, self._log, self.fmu_ns = name, log, 0
-        self.state = "created"  # created, instantiated, failed, terminated
+        self.state = "created"  # created, instantiated, failed, fatal, terminated
         self.time = plan.experiment.start_time
         try:
             self._fmu = FMU2Slave(guid=fmu.guid, unzipDirectory=str(fmu.unzip_dir),
                                   modelIdentifier=fmu.model_identifier, instanceName=name)
         except OSError as error:
-            raise FmuStatusError(name, "loading its binary", self.time, "Error", (str(error),)) from error
+            raise FmuStatusError(FmuFailure(name, "loading its binary", "Error", self.time,
+                                            (("", str(error)),))) from error
         inputs = [c for c in plan.couplings if c.connection.end_element == name]
         self._input_vrs, self._input_values = _arrays([c.end.value_reference for c in inputs])
         self._sources = np.array([slot_of[c.connection.start] for c in inputs], dtype=np.intp)
@@ -197,7 +177,8 @@ class Instance:
         except FMICallException as error:
             self.state = {3: "failed", 4: "fatal"}.get(error.status, self.state)
             label = STATUS_LABELS[error.status] if 0 <= error.status < len(STATUS_LABELS) else str(error.status)
-            raise FmuStatusError(self.name, call, self.time, label, self._log.take(self.name)) from error
+            raise FmuStatusError(FmuFailure(self.name, call, label, self.time,
+                                            self._log.take(self.name))) from error
         finally:
             self.fmu_ns += clock.perf_counter_ns() - started
 
@@ -230,7 +211,7 @@ def _observed(variables: Sequence[str], observers: Sequence[Observer]) -> set[st
 
 def run(plan: RunPlan, observers: Sequence[Observer] = ()) -> Outcome:
     """Run the plan to its stop time (or until an FMU fails, an observer asks to stop, or
-    the user interrupts) and return how it ended; every observer sees on_end. The value
+    a signal interrupts it) and return how it ended; every observer sees on_end. The value
     vector holds what the observers read and what the connections carry (Observer.columns)."""
     started = clock.perf_counter()
     experiment = plan.experiment
@@ -243,26 +224,53 @@ def run(plan: RunPlan, observers: Sequence[Observer] = ()) -> Outcome:
     instances: list[Instance] = []
     values = np.zeros(len(slot_of))
     progress = _Progress(experiment.start_time)
-    try:
-        instances.extend(Instance(name, plan, slot_of, log) for name in plan.order)
-        status, message = _simulate(plan, algorithm_named(experiment.algorithm), instances, values,
-                                    observers, progress)
-    except FmuStatusError as error:
-        status, message = STOPPED_BY_FMU, str(error)
-    except KeyboardInterrupt:
-        status, message = INTERRUPTED, f"interrupted by the user at t={progress.time!r} s"
-    finally:
-        cleanup_problem = _shut_down(instances)
-    if cleanup_problem and status == COMPLETED:
-        status, message = STOPPED_BY_FMU, cleanup_problem
+    failure = None
+    with _deferred_signals() as received:
+        try:
+            instances.extend(Instance(name, plan, slot_of, log) for name in plan.order)
+            status, message = _simulate(plan, algorithm_named(experiment.algorithm), instances, values,
+                                        observers, progress, received)
+        except FmuStatusError as error:
+            status, message, failure = STOPPED_BY_FMU, str(error), error.failure
+        except KeyboardInterrupt:  # a SIGINT outside the handler's reach (not the main thread)
+            received.append(signal.SIGINT)
+            status, message = INTERRUPTED, _interrupted_message(signal.SIGINT, progress.time)
+        finally:
+            cleanup = _shut_down(instances)
+    if cleanup is not None and status == COMPLETED:
+        status, message, failure = STOPPED_BY_FMU, str(cleanup), cleanup.failure
     outcome = Outcome(status=status, time=progress.time, message=message, steps=progress.steps,
                       wall_time_s=clock.perf_counter() - started,
                       fmu_time_s={i.name: i.fmu_ns * 1e-9 for i in instances},
                       stepping_wall_time_s=progress.stepping_wall_s,
-                      stepping_fmu_time_s=progress.stepping_fmu_ns * 1e-9)
+                      stepping_fmu_time_s=progress.stepping_fmu_ns * 1e-9, failure=failure,
+                      signal=signal.Signals(received[0]).name if status == INTERRUPTED else None)
     for observer in observers:
         observer.on_end(outcome)
     return outcome
+
+
+@contextmanager
+def _deferred_signals() -> Iterator[list[int]]:
+    """While the block runs, SIGINT and SIGTERM only append their number to the yielded
+    list (the run checks it between steps); the previous handlers come back afterwards.
+    Outside the main thread (a Dask worker's task) handlers cannot be set: the list stays
+    empty and the process's own handling applies."""
+    received: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+    previous = {number: signal.signal(number, lambda signum, _frame: received.append(signum))
+                for number in DEFERRED_SIGNALS}
+    try:
+        yield received
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+
+def _interrupted_message(number: int, time: float) -> str:
+    return f"interrupted by {signal.Signals(number).name} at t={time!r} s"
 
 
 @dataclass
@@ -277,13 +285,15 @@ class _Progress:
 
 
 def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], values: np.ndarray,
-              observers: Sequence[Observer], progress: _Progress) -> tuple[str, str]:
+              observers: Sequence[Observer], progress: _Progress, received: list[int]) -> tuple[str, str]:
     experiment = plan.experiment
     _initialize(plan, algorithm, instances, values, experiment.time(experiment.steps))
     reason = _notify(observers, experiment.start_time, values)
     loop_started, fmu_ns_before = clock.perf_counter(), sum(i.fmu_ns for i in instances)
     try:
         for k in range(experiment.steps):
+            if received:
+                return INTERRUPTED, _interrupted_message(received[0], progress.time)
             if reason:
                 return STOPPED_BY_OBSERVER, reason
             algorithm.step(instances, experiment.time(k), experiment.step_size, values)
@@ -292,6 +302,8 @@ def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], va
     finally:
         progress.stepping_wall_s = clock.perf_counter() - loop_started
         progress.stepping_fmu_ns = sum(i.fmu_ns for i in instances) - fmu_ns_before
+    if received:
+        return INTERRUPTED, _interrupted_message(received[0], progress.time)
     if reason:
         return STOPPED_BY_OBSERVER, reason
     return COMPLETED, f"reached t={progress.time!r} s after {progress.steps} steps"
@@ -323,15 +335,15 @@ def _notify(observers: Sequence[Observer], time: float, values: np.ndarray) -> s
     return next((reason for reason in reasons if reason), None)
 
 
-def _shut_down(instances: list[Instance]) -> str | None:
-    """Terminate what may still be terminated, free everything; the first failure's text."""
+def _shut_down(instances: list[Instance]) -> FmuStatusError | None:
+    """Terminate what may still be terminated, free everything; the first failure."""
     problem = None
     for instance in instances:
         if instance.state == "instantiated":
             try:
                 instance.terminate()
             except FmuStatusError as error:
-                problem = problem or str(error)
+                problem = problem or error
     for instance in instances:
         instance.free()
     return problem

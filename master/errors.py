@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .outcome import FmuFailure
+
 
 class MasterError(Exception):
     """Base of every error the master reports on purpose."""
@@ -30,15 +32,12 @@ class SspError(MasterError):
 
 
 class FmuStatusError(MasterError):
-    """An FMI call returned Discard, Error or Fatal (or the FMU could not be loaded).
+    """An FMI call returned Discard, Error or Fatal (or the FMU could not be loaded);
+    `failure` says which instance, call, status and time, and what the FMU logged."""
 
-    `instance` is the component name, `call` the FMI function, `time` the communication
-    point (s) of the call, `status` the FMI status label and `messages` what the FMU logged.
-    """
-
-    def __init__(self, instance: str, call: str, time: float, status: str,
-                 messages: tuple[str, ...] = ()):
-        self.instance, self.call, self.time, self.status = instance, call, time, status
-        self.messages = tuple(messages)
-        said = f": {' | '.join(self.messages)}" if self.messages else ""
-        super().__init__(f"{instance}: {call} returned {status} at t={time!r} s{said}")
+    def __init__(self, failure: FmuFailure):
+        self.failure = failure
+        texts = [text for _, text in failure.messages]
+        said = f": {' | '.join(texts)}" if texts else ""
+        super().__init__(f"{failure.instance}: {failure.call} returned {failure.status} "
+                         f"at t={failure.time!r} s{said}")

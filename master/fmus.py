@@ -14,7 +14,8 @@ from .xmlio import read_xml
 @dataclass(frozen=True)
 class Variable:
     """One ScalarVariable. `feedthrough` (outputs only) is True when the output declares a
-    dependency on at least one input (or declares none, meaning all, in FMI 2.0 terms)."""
+    dependency on at least one input (or declares none, meaning all, in FMI 2.0 terms);
+    `start` is the start value as the model description writes it (None: none)."""
 
     name: str
     value_reference: int
@@ -22,13 +23,13 @@ class Variable:
     causality: str
     variability: str
     feedthrough: bool
+    start: str | None = None
 
 
 @dataclass(frozen=True)
 class FmuInterface:
     """An unpacked FMI 2.0 co-simulation FMU."""
 
-    source: str
     unzip_dir: Path
     guid: str
     model_identifier: str
@@ -50,7 +51,7 @@ def load_fmu(fmu_path: Path, source: str, destination: Path) -> FmuInterface:
         raise SspError([Problem(f"{source}!modelDescription.xml", f"invalid ({error})")]) from error
     if model.fmiVersion != "2.0" or model.coSimulation is None:
         raise SspError([Problem(source, "not an FMI 2.0 co-simulation FMU")])
-    return FmuInterface(source=source, unzip_dir=destination, guid=model.guid,
+    return FmuInterface(unzip_dir=destination, guid=model.guid,
                         model_identifier=model.coSimulation.modelIdentifier,
                         variables=_variables(model))
 
@@ -60,5 +61,5 @@ def _variables(model) -> dict[str, Variable]:
                    for unknown in model.outputs}
     return {v.name: Variable(name=v.name, value_reference=v.valueReference, type=v.type,
                              causality=v.causality, variability=v.variability,
-                             feedthrough=feedthrough.get(v.name, False))
+                             feedthrough=feedthrough.get(v.name, False), start=v.start)
             for v in model.modelVariables}

@@ -33,7 +33,8 @@ from .errors import Problem, SspError
 
 if TYPE_CHECKING:
     from .description import SystemDescription
-    from .engine import Outcome
+    from .description import Parameter
+    from .outcome import Outcome
     from .plan import Experiment
 
 FLUSH_SECONDS = 0.25
@@ -210,13 +211,11 @@ class PlotWriter(Observer):
     def on_end(self, outcome):
         if not self._rows:
             return
-        import matplotlib
-        matplotlib.use("Agg")
-        from matplotlib.figure import Figure
+        from .plotting import DPI, new_figure
         table = np.array(self._rows)
         position = {index: column for column, index in enumerate(self._wanted)}
         for number, (pattern, group) in enumerate(zip(self.patterns, self._groups), start=1):
-            figure = Figure(figsize=(8, 4.5), layout="constrained")
+            figure = new_figure(height=4.5)
             axes = figure.add_subplot()
             for index in group:
                 axes.plot(self._times, table[:, position[index]], label=self._names[index])
@@ -226,7 +225,7 @@ class PlotWriter(Observer):
                 axes.legend(fontsize="small")
             self.folder.mkdir(parents=True, exist_ok=True)
             file_name = f"plot_{number}.png"
-            figure.savefig(self.folder / file_name, dpi=110)
+            figure.savefig(self.folder / file_name, dpi=DPI)
             self.files.append(file_name)
 
     def metrics(self):
@@ -234,14 +233,14 @@ class PlotWriter(Observer):
 
 
 class SummaryWriter(Observer):
-    """Writes summary.json at the end: the outcome, the experiment, and the metrics of the
-    given observers under "metrics" (by observer name; an observer with nothing to report
-    is left out). Written atomically."""
+    """Writes summary.json at the end (atomically): see `summary_document`. `parameters`
+    are the values the run applied (SSD, .ssv and --set)."""
 
     name = "summary"
 
-    def __init__(self, path: Path, sources: Sequence[Observer] = ()):
-        self.path, self.sources = path, tuple(sources)
+    def __init__(self, path: Path, sources: Sequence[Observer] = (),
+                 parameters: Sequence[Parameter] = ()):
+        self.path, self.sources, self.parameters = path, tuple(sources), tuple(parameters)
         self._experiment = None
         self._system = None
 
@@ -252,22 +251,29 @@ class SummaryWriter(Observer):
         self._system, self._experiment = system.name, experiment
 
     def on_end(self, outcome):
-        summary = {
-            "scenario": self._system,
-            **outcome.as_dict(),
-            "start_time": self._experiment.start_time,
-            "stop_time": self._experiment.stop_time,
-            "step_size": self._experiment.step_size,
-            "algorithm": self._experiment.algorithm,
-            "planned_steps": self._experiment.steps,
-            "metrics": {source.name: measured for source in self.sources
-                        if (measured := source.metrics())},
-        }
+        summary = summary_document(self._system, self._experiment, outcome, self.sources, self.parameters)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         temporary = self.path.with_suffix(".json.tmp")
-        temporary.write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n",
-                             encoding="utf-8")
+        temporary.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
         os.replace(temporary, self.path)
+
+
+def summary_document(system: str, experiment: Experiment, outcome: Outcome,
+                     sources: Sequence[Observer] = (), parameters: Sequence[Parameter] = ()) -> dict:
+    """The run as strict JSON data: the scenario's name, the outcome, the experiment, the
+    parameters applied ({"instance.name": value}) and, under "metrics", what each of
+    `sources` measured, by observer name (an observer with nothing to report is left out)."""
+    return json_safe({
+        "scenario": system,
+        **outcome.as_dict(),
+        "start_time": experiment.start_time,
+        "stop_time": experiment.stop_time,
+        "step_size": experiment.step_size,
+        "algorithm": experiment.algorithm,
+        "planned_steps": experiment.steps,
+        "parameters": {f"{p.component}.{p.name}": p.value for p in parameters},
+        "metrics": {source.name: measured for source in sources if (measured := source.metrics())},
+    })
 
 
 def json_safe(value):

@@ -32,6 +32,15 @@ class Override:
     text: str
 
 
+def parse_override(text: str) -> Override:
+    """``INSTANCE.PARAM=VALUE`` as an Override; SspError when it has another shape."""
+    target, equals, value = text.partition("=")
+    component, dot, name = target.partition(".")
+    if not (equals and dot and component and name):
+        raise SspError([Problem(f"--set {text}", "expected INSTANCE.PARAM=VALUE")])
+    return Override(component=component, name=name, text=value)
+
+
 @dataclass(frozen=True)
 class RunOptions:
     """Command-line choices; None means: take it from the SSP."""

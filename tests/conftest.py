@@ -1,31 +1,46 @@
 """Shared fixtures: the project's FMUs built once per test session, and what FMUs log."""
 import logging
 import os
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-import scipy.linalg  # noqa: F401 -- loads scipy's own OpenBLAS now, so that the one-thread
-# limit below covers it too (the LQR FMU would load it later, outside the limit)
-from threadpoolctl import threadpool_limits
 
-from master.build import build_fmus, fmu_sources, repository_root
+from fsr_cosim.build import build_fmus, fmu_sources, repository_root
+from fsr_cosim.runs import single_threaded_blas
 
 REPO = repository_root()
 
-# The controllers work on 10x10..30x30 matrices, where multi-threaded OpenBLAS is 25x slower
-# than one thread on this 2-core machine (LQR sample: 8 ms against 0.35 ms). `master run`
-# limits BLAS the same way.
-threadpool_limits(limits=1, user_api="blas")
+@pytest.fixture(scope="session", autouse=True)
+def blas_on_one_thread():
+    """BLAS on one thread for the whole session, as `master run` has it (fsr_cosim.runs)."""
+    with single_threaded_blas():
+        yield
 
 
 @pytest.fixture(scope="session")
-def built_fmus(tmp_path_factory) -> dict[str, Path]:
+def session_build(tmp_path_factory) -> subprocess.CompletedProcess:
+    """`master build --repo REPO --out OUT` into a session folder, run once as a user runs it
+    (the FMUs in OUT/fmus, the scenarios in OUT/ssp); the finished process, out in .args[-1]."""
+    out = tmp_path_factory.mktemp("build")
+    done = subprocess.run([sys.executable, "-m", "master", "build", "--repo", str(REPO), "--out", str(out)],
+                          cwd=out, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return done
+
+
+@pytest.fixture(scope="session")
+def built_fmus(session_build) -> dict[str, Path]:
     """{name: path to the built .fmu} for every FMU source in fmus/."""
-    out = tmp_path_factory.mktemp("fmus")
-    names = list(fmu_sources(REPO / "fmus"))
-    paths = build_fmus(REPO, out, names)
-    return dict(zip(names, paths))
+    out = Path(session_build.args[-1]) / "fmus"
+    return {name: out / f"{name}.fmu" for name in fmu_sources(REPO / "fmus")}
+
+
+@pytest.fixture(scope="session")
+def archives(session_build) -> dict[str, Path]:
+    """{name: .ssp} of every scenario of ssp/, packed with the session's FMUs."""
+    return {path.stem: path for path in (Path(session_build.args[-1]) / "ssp").glob("*.ssp")}
 
 
 @pytest.fixture

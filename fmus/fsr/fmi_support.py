@@ -42,6 +42,10 @@ class ArraySlave(Fmi2Slave):
     """Base of the project's FMUs. Subclasses declare variables with `real_vector`,
     `real_scalar` and `integer_parameter`, and set FEEDTHROUGH."""
 
+    #: the FMI log categories: pythonfmu's, and one per `log_category` of an expected error
+    log_categories = {**Fmi2Slave.log_categories,
+                      "divergence": "the state or an output stopped being finite (the run diverged)"}
+
     #: True when outputs are computed in doStep from the inputs set before it (sampled
     #: controllers); False when outputs depend only on the internal state (the plant).
     FEEDTHROUGH = False
@@ -156,12 +160,14 @@ class ArraySlave(Fmi2Slave):
             self.step(current_time, step_size)
         except self.EXPECTED_ERRORS as error:
             return self.fail(f"the step from t = {current_time:.9g} s to "
-                             f"{current_time + step_size:.9g} s failed: {error}")
+                             f"{current_time + step_size:.9g} s failed: {error}",
+                             getattr(error, "log_category", None))
         return True
 
-    def fail(self, message: str) -> bool:
-        """Log `message` as an error and return the value do_step returns for fmi2Error."""
-        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+    def fail(self, message: str, category: str | None = None) -> bool:
+        """Log `message` as an error, in `category` (one of log_categories; None: pythonfmu's
+        by status), and return False: pythonfmu's doStep then returns fmi2Discard."""
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error, category)
         return False
 
     # ------------------------------------------------------------------ model description

@@ -28,7 +28,10 @@ _RK4_WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0])
 
 
 class NonFiniteStateError(ArithmeticError):
-    """The integration produced a non-finite state (the run has diverged)."""
+    """The integration produced a non-finite state (the run has diverged); an FMU reports it
+    in the FMI log category `log_category`."""
+
+    log_category = "divergence"
 
 
 class PlantModel:

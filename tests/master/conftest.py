@@ -169,14 +169,12 @@ def chain() -> Scenario:
 
 
 def simulate(scenario: Path, out: Path, options=None, observers=(), every: int = 1):
-    """prepare + run in process with a CsvWriter (every `every`-th row) and a SummaryWriter
-    into `out`; the Outcome."""
-    from master.engine import run
-    from master.observers import CsvWriter, SummaryWriter
-    from master.plan import RunOptions, prepare
+    """prepare + run_scenario in process with the observers and a CsvWriter (every `every`-th
+    row) into `out` (summary.json and fmu.log too); the Outcome."""
+    from master.api import RunOptions, prepare, run_scenario
+    from master.observers import CsvWriter
     plan = prepare(scenario, out / "work", options or RunOptions())
-    writers = [*observers, CsvWriter(out / "results.csv", every=every)]
-    return run(plan, [*writers, SummaryWriter(out / "summary.json", writers)])
+    return run_scenario(plan, out, [*observers, CsvWriter(out / "results.csv", every=every)])
 
 
 @pytest.fixture

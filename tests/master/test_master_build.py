@@ -4,6 +4,8 @@ broken FMU script ends the build with one line on stderr and exit code 2."""
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -11,13 +13,19 @@ import pytest
 from fmpy.validation import validate_fmu
 from lxml import etree
 
-from master.build import fmu_sources, repository_root
+from fsr_cosim.build import SHARED_IMPORT, fmu_sources, package_name, repository_root
 from master.cli import main
 from master.ssp import SSD_NAME
 from tests.master.test_master_cli import master_command
 
 REPO = repository_root()
 SSD_NAMESPACE = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
+
+
+def master_command_output(command: list[str]) -> str:
+    """What `command` prints, run in a process of its own (this one must not import fsr:
+    the FMUs run in it would share it)."""
+    return subprocess.run(command, capture_output=True, text=True, check=True).stdout.strip()
 
 
 def named_fmus(folder: Path) -> set[str]:
@@ -27,13 +35,23 @@ def named_fmus(folder: Path) -> set[str]:
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory) -> Path:
-    """The output folder of `master build --repo REPO --out OUT`, run as a user runs it."""
-    out = tmp_path_factory.mktemp("build")
-    done = master_command("build", "--repo", str(REPO), "--out", str(out), cwd=out)
-    assert done.returncode == 0, done.stderr
-    assert done.stderr == ""
-    return out
+def built(session_build) -> Path:
+    """The output folder of the session's `master build --repo REPO --out OUT` (tests/conftest)."""
+    return Path(session_build.args[-1])
+
+
+def test_the_build_is_silent_when_it_succeeds(session_build):
+    assert session_build.stderr == ""
+
+
+def repo_with(tmp_path: Path, fmu: str) -> Path:
+    """A repository of the shared package, one FMU source and no scenario, to build alone."""
+    repo = tmp_path / "repo"
+    for folder in ("fsr", fmu):
+        shutil.copytree(REPO / "fmus" / folder, repo / "fmus" / folder,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.so", "scalar_generated.h"))
+    (repo / "ssp").mkdir()
+    return repo
 
 
 def test_every_fmu_is_built_and_valid(built):
@@ -65,9 +83,7 @@ def test_every_archive_passes_master_validate(built, capsys):
 
 
 def test_a_broken_fmu_script_fails_the_build_with_one_line_and_code_2(tmp_path):
-    repo = tmp_path / "repo"
-    shutil.copytree(REPO / "fmus", repo / "fmus", ignore=shutil.ignore_patterns("__pycache__"))
-    (repo / "ssp").mkdir()
+    repo = repo_with(tmp_path, "tracker")
     script = repo / "fmus" / "tracker" / "fsr_tracker.py"
     script.write_text(script.read_text(encoding="utf-8") + "\ndef broken(:\n", encoding="utf-8")
     done = master_command("build", "--repo", str(repo), "--out", str(tmp_path / "out"), cwd=tmp_path)
@@ -78,18 +94,18 @@ def test_a_broken_fmu_script_fails_the_build_with_one_line_and_code_2(tmp_path):
 
 
 def test_the_plant_fmu_carries_the_compiled_kernel_of_its_sources(built):
+    package = package_name(REPO / "fmus" / "fsr")
     with zipfile.ZipFile(built / "fmus" / "plant.fmu") as fmu:
         members = set(fmu.namelist())
-        assert {"resources/fsr/native/libfsr_kernel.so", "resources/fsr/native/kernel.c"} <= members
-        header = fmu.read("resources/fsr/native/scalar_generated.h").decode()
-    from fsr import native
-    assert native.source_digest() in header
+        assert {f"resources/{package}/native/libfsr_kernel.so", f"resources/{package}/native/kernel.c"} <= members
+        header = fmu.read(f"resources/{package}/native/scalar_generated.h").decode()
+    digest = master_command_output([sys.executable, "-c", "from fsr import native; print(native.source_digest())"])
+    assert digest in header
+    assert not list((REPO / "fmus" / "fsr" / "native").glob("*.so")), "the build writes into the source tree"
 
 
 def test_without_a_c_compiler_the_build_warns_and_packs_no_kernel(tmp_path, monkeypatch):
-    repo = tmp_path / "repo"
-    shutil.copytree(REPO / "fmus", repo / "fmus", ignore=shutil.ignore_patterns("__pycache__", "*.so"))
-    (repo / "ssp").mkdir()
+    repo = repo_with(tmp_path, "plant")
     monkeypatch.setenv("CC", str(tmp_path / "no-compiler"))
     done = master_command("build", "--repo", str(repo), "--out", str(tmp_path / "out"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
@@ -97,5 +113,20 @@ def test_without_a_c_compiler_the_build_warns_and_packs_no_kernel(tmp_path, monk
     assert done.stderr.startswith("master build: warning: the plant's compiled kernel was not built (")
     assert "no-compiler" in done.stderr and "numpy" in done.stderr
     with zipfile.ZipFile(tmp_path / "out" / "fmus" / "plant.fmu") as fmu:
-        assert "resources/fsr/native/libfsr_kernel.so" not in fmu.namelist()
+        assert not [name for name in fmu.namelist() if name.endswith(".so") and "/native/" in name]
     assert validate_fmu(str(tmp_path / "out" / "fmus" / "plant.fmu")) == []
+
+
+def test_each_fmu_imports_the_shared_package_under_the_name_of_its_sources(built, tmp_path):
+    """Two FMUs built from other sources never share a module in one process."""
+    package = package_name(REPO / "fmus" / "fsr")
+    assert package.startswith("fsr_") and len(package) == len("fsr_") + 12
+    for name in fmu_sources(REPO / "fmus"):
+        with zipfile.ZipFile(built / "fmus" / f"{name}.fmu") as fmu:
+            script = fmu.read(f"resources/fsr_{name}.py").decode()
+            assert f"from {package}." in script and not SHARED_IMPORT.search(script), name
+            assert {n.split("/")[1] for n in fmu.namelist() if n.startswith("resources/fsr")} == \
+                {package, f"fsr_{name}.py"}, name
+    changed = shutil.copytree(REPO / "fmus" / "fsr", tmp_path / "fsr", ignore=shutil.ignore_patterns("__pycache__"))
+    (changed / "filters.py").write_text((changed / "filters.py").read_text() + "\n# another build\n")
+    assert package_name(changed) != package

@@ -91,9 +91,10 @@ def test_parameters_from_inline_set_ssv_file_and_set_option(kit, fmu_dir, tmp_pa
 
 
 def test_time_grid_is_t0_plus_k_step_with_no_drift(kit, fmu_dir, tmp_path):
-    """10^6 steps of 1e-3 s from 0.1 s: every t_k the FMU received equals 0.1 + k*1e-3
-    exactly (the clock counts mismatches itself), and so does the time of every row."""
-    steps, every = 1_000_000, 10_000
+    """10^3 steps of 1e-3 s from 0.1 s: every t_k the FMU received equals 0.1 + k*1e-3
+    exactly (the clock counts mismatches itself), and so does the time of every row; a
+    running sum already differs from the 10th step on."""
+    steps, every = 1_000, 10
     scenario = kit.Scenario(start=0.1, stop=0.1 + steps * 1e-3, step=1e-3).add("clock", "MtClock")
     outcome = kit.simulate(scenario.write(tmp_path / "s", fmu_dir), tmp_path / "out", every=every)
     header, rows = kit.read_results(tmp_path / "out" / "results.csv")

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from master.build import repository_root
+from fsr_cosim.build import repository_root
+from fsr_cosim.runs import RunRequest, run_apart
 from master.pack import pack_scenario
 from master.plan import RunOptions
 
@@ -75,14 +76,16 @@ def test_libcosim_and_master_jacobi_agree(kit, fmu_dir, tmp_path):
     assert theirs["integrator.x"][0] == 1.25 and theirs["gain.y"][-1] != 0.0
 
 
-def robot_run(kit, scenario: Path, out: Path, stop: float) -> tuple[object, list[str], list[list[float]], dict]:
-    """This master (Jacobi, to `stop` s) and libcosim (as many 1 ms steps) on `scenario`, with
-    libcosim sampling every column of our CSV and the Integer parameter tracker.case."""
-    outcome = kit.simulate(scenario, out, RunOptions(algorithm="jacobi", stop_time=stop))
+def robot_run(kit, scenario: Path, out: Path, stop: float) -> tuple[str, list[str], list[list[float]], dict]:
+    """This master (Jacobi, to `stop` s; in a process of its own, as libcosim's, so that
+    both load the FMUs' own packages) and libcosim (as many 1 ms steps) on `scenario`, with
+    libcosim sampling every column of our CSV and the Integer parameter tracker.case;
+    -> (our run's status, our CSV header and rows, libcosim's samples)."""
+    summary, = run_apart([RunRequest(scenario, algorithm="jacobi", stop=stop, out=out, metrics=False)])
     header, rows = kit.read_results(out / "results.csv")
     theirs = run_libcosim(scenario, round(stop * 1e9 / ROBOT_STEP_NS), ["tracker.case", *header[1:]],
                           ROBOT_STEP_NS)
-    return outcome, header, rows, theirs
+    return summary["status"], header, rows, theirs
 
 
 def test_libcosim_robot_scenario_as_packed(kit, built_fmus, tmp_path):
@@ -91,9 +94,9 @@ def test_libcosim_robot_scenario_as_packed(kit, built_fmus, tmp_path):
     diverges at t = 4 ms and both stop on the same FMU failure) and agree on every column of
     every sample until then."""
     archive = pack_scenario(ROBOT_SCENARIO, next(iter(built_fmus.values())).parent, tmp_path / "paper.ssp")
-    outcome, header, rows, theirs = robot_run(kit, archive, tmp_path / "out", stop=0.02)
-    assert (outcome.status == "completed") == theirs["completed"]
-    assert outcome.status in ("completed", "stopped by FMU")
+    status, header, rows, theirs = robot_run(kit, archive, tmp_path / "out", stop=0.02)
+    assert (status == "completed") == theirs["completed"]
+    assert status in ("completed", "stopped by FMU")
     assert theirs["tracker.case"][0] == 2  # tracker.ssv applied by libcosim (the FMU's default is 1)
     assert len(theirs["times_ns"]) >= 4 and len(header) > 250
     assert_same_rows(header, rows, theirs, header[1:], ROBOT_TOLERANCE)
@@ -112,8 +115,8 @@ def test_libcosim_robot_rigid_variant_runs_to_the_end(kit, built_fmus, tmp_path)
                "</ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>")
     ssd.write_text(text[:end] + binding + text[end:], encoding="utf-8")
     archive = pack_scenario(folder, next(iter(built_fmus.values())).parent, tmp_path / "rigid.ssp")
-    outcome, header, rows, theirs = robot_run(kit, archive, tmp_path / "out", stop=0.03)
-    assert outcome.status == "completed" and theirs["completed"]
+    status, header, rows, theirs = robot_run(kit, archive, tmp_path / "out", stop=0.03)
+    assert status == "completed" and theirs["completed"]
     # libcosim 0.0.6's time series holds t_0 .. t_(n-1) after n steps, not the sample at t_n
     assert len(rows) == 31 and len(theirs["times_ns"]) == 30
     assert all(math.isfinite(value) for value in rows[-1])

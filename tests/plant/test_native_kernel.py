@@ -10,14 +10,6 @@ ROBOT = Robot()
 LOAD = np.r_[50.0, -30.0, 200.0, 500.0, -300.0, 100.0, 20.0 * np.ones(10)]
 
 
-@pytest.fixture(scope="module")
-def kernel_folder(tmp_path_factory):
-    """A kernel compiled from the current sources (as `master build` compiles it)."""
-    folder = tmp_path_factory.mktemp("kernel")
-    native.build_kernel(folder)
-    return folder
-
-
 def _plants(kernel_folder, **options):
     """(numpy model, the same model on the kernel of kernel_folder)."""
     compiled = PlantModel(ROBOT, compiled=False, **options)

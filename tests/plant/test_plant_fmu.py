@@ -5,6 +5,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
+from fsr import native
 from fsr.plant import DEFAULT_H_MAX, PlantModel
 from fsr.robot import XI1, XI2, Robot, paper_initial_state
 from tests.support.slaves import initialised
@@ -24,11 +25,12 @@ def test_validates_and_declares_no_direct_feedthrough(built_fmus):
         assert expected in names, expected
 
 
-def test_follows_the_numpy_model_on_the_exact_time_grid(built_fmus, tmp_path):
-    """The FMU against fsr.plant on the compiled kernel that building the FMUs compiled
-    (the kernel against numpy: test_native_kernel)."""
+def test_follows_the_numpy_model_on_the_exact_time_grid(built_fmus, kernel_folder, tmp_path):
+    """The FMU against fsr.plant on the compiled kernel of the same sources (the kernel
+    against numpy: test_native_kernel)."""
     robot = Robot()
-    model = PlantModel(robot, compiled=True)
+    model = PlantModel(robot, compiled=False)
+    model.kernel = native.load(robot, folder=kernel_folder)
     q, qd = paper_initial_state()
     with initialised(built_fmus["plant"], tmp_path) as plant:
         assert np.array_equal(plant.get("q", 16), q)

@@ -1,33 +1,37 @@
-"""The paper's findings, end to end: every scenario of SPEC section 5 run by `master run`
-(a subprocess, as a user runs it) and judged by its summary.json (docs/metrics.md)."""
-import json
+"""The paper's findings, end to end: every scenario of SPEC section 5 run through the master's
+run_scenario (fsr_cosim.runs, each run in a process of its own, two at a time) and judged by
+its summary (docs/metrics.md)."""
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from master.figures import read_run
-EXIT_STOPPED_BY_OBSERVER, EXIT_STOPPED_BY_FMU = 4, 3
+from fsr_cosim.figures import read_run
+from fsr_cosim.runs import RunRequest, run_apart
+
+pytestmark = pytest.mark.slow
+
+#: every run of this module: name -> (scenario, step, stop, --set texts)
+RUNS = {
+    "docking_case1": ("docking_case1", None, None, ()),
+    "docking_case2": ("docking_case2", None, None, ()),
+    "docking_paper_T": ("docking_paper_T", None, None, ()),
+    "bursting": ("bursting", None, None, ()),
+    "bursting_fine": ("bursting", 1e-4, 1.5, ()),
+    "bursting_modified": ("bursting", None, None, ("tracker.algorithm=2", "tracker.eps_sat=0.04")),
+    "instability": ("instability", None, None, ()),
+}
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def run(archives, tmp_path_factory):
-    """run(scenario, *options) -> (exit code, summary, out folder); each result computed once."""
-    cache = {}
+    """run(name) -> (summary, out folder) of RUNS[name]; all of them computed once, together."""
     root = tmp_path_factory.mktemp("runs")
-
-    def execute(scenario: str, *options: str):
-        key = (scenario, options)
-        if key not in cache:
-            out = root / f"run{len(cache)}"
-            done = subprocess.run([sys.executable, "-m", "master", "run", str(archives[scenario]),
-                                   "--out", str(out), "--quiet", *options], capture_output=True, text=True)
-            cache[key] = (done.returncode, json.loads((out / "summary.json").read_text()), out)
-        return cache[key]
-    return execute
+    requests = [RunRequest(archives[scenario], step=step, stop=stop, sets=sets, out=root / name)
+                for name, (scenario, step, stop, sets) in RUNS.items()]
+    summaries = dict(zip(RUNS, run_apart(requests, jobs=2)))
+    return lambda name: (summaries[name], root / name)
 
 
 def column(out: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -37,8 +41,8 @@ def column(out: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.mark.parametrize("scenario", ["docking_case1", "docking_case2"])
 def test_docking_within_one_second_without_bursts_and_the_tips_decay(run, scenario):
-    code, summary, _ = run(scenario)
-    assert code == 0 and summary["status"] == "completed" and summary["step_size"] == 1e-3
+    summary, _ = run(scenario)
+    assert summary["status"] == "completed" and summary["step_size"] == 1e-3
     metrics = summary["metrics"]
     tracking = metrics["tracking"]
     assert tracking["docked"] and tracking["settling_time"] < 1.0
@@ -54,7 +58,7 @@ def test_case_2_base_and_arms_follow_the_bang_bang_maneuver_of_eq_70(run):
     """Eq. (70) prescribes accelerations of the rigid model; on the flexible plant the elastic
     disturbance d_e of Eq. (21) makes them approximate (the paper says as much): th1 changes
     by 2.1 % less than Delta-theta_1 by t_f. A 5 % band still separates it from case 1."""
-    _, _, out = run("docking_case2")
+    _, out = run("docking_case2")
     for index, delta in ((3, math.pi / 6), (4, math.pi / 4), (5, -math.pi / 6)):
         t, angle = column(out, f"plant.q[{index}]")
         change = angle[np.searchsorted(t, 4.0)] - angle[0]
@@ -62,20 +66,24 @@ def test_case_2_base_and_arms_follow_the_bang_bang_maneuver_of_eq_70(run):
 
 
 def test_the_docking_twin_at_the_paper_T_says_how_it_ended(run):
-    code, summary, _ = run("docking_paper_T")
+    summary, _ = run("docking_paper_T")
     assert summary["step_size"] == 1e-3
     divergence = summary["metrics"]["divergence"]
     if summary["status"] == "completed":
-        assert code == 0 and not divergence["detected"]
+        assert not divergence["detected"]
     else:
-        assert code in (EXIT_STOPPED_BY_OBSERVER, EXIT_STOPPED_BY_FMU) and divergence["detected"]
+        assert summary["status"] in ("stopped by observer", "stopped by FMU") and divergence["detected"]
         assert divergence["time"] is not None and divergence["reason"]
 
 
-def test_the_original_law_bursts_at_2_ms_and_not_at_a_fine_step(run):
-    _, coarse, coarse_out = run("bursting")
-    _, fine, fine_out = run("bursting", "--step", "1e-4", "--stop", "1.5")
-    assert coarse["step_size"] == 2e-3 and coarse["metrics"]["bursts"]["windows"]["tracker.F[1]"] > 0
+def test_the_original_law_bursts_at_2_ms_near_0_7_s_and_not_at_a_fine_step(run):
+    coarse, coarse_out = run("bursting")
+    fine, fine_out = run("bursting_fine")
+    bursts = coarse["metrics"]["bursts"]
+    assert coarse["step_size"] == 2e-3 and bursts["window_samples"] == 50
+    assert bursts["windows"]["tracker.F[1]"] > 0 and 0.7 in bursts["starts"]["tracker.F[1]"]
+    assert coarse["metrics"]["commands"]["peak"]["tracker.F[1]"] > 5000.0
+    assert "tips" in coarse["metrics"] and "lqr.tau[1]" in bursts["windows"]
     assert fine["metrics"]["bursts"]["total"] == 0
     # the bursting force alternates around the continuous-time force (the paper's Fig. 3)
     t2, F2 = column(coarse_out, "tracker.F[1]")
@@ -88,14 +96,17 @@ def test_the_original_law_bursts_at_2_ms_and_not_at_a_fine_step(run):
 
 
 def test_the_modified_law_does_not_burst_at_2_ms(run):
-    _, summary, _ = run("bursting", "--set", "tracker.algorithm=2", "--set", "tracker.eps_sat=0.04")
+    summary, _ = run("bursting_modified")
     assert summary["status"] == "completed" and summary["metrics"]["bursts"]["total"] == 0
 
 
-def test_eq_50_diverges_and_eq_59_does_not(run):
-    code, summary, _ = run("instability")
+def test_eq_50_diverges_in_the_first_step_and_eq_59_does_not(run):
+    """instability is docking_case2 with Eq. (50) in place of Eq. (59)."""
+    summary, _ = run("instability")
     divergence = summary["metrics"]["divergence"]
-    assert code in (EXIT_STOPPED_BY_OBSERVER, EXIT_STOPPED_BY_FMU)
-    assert divergence["detected"] and divergence["time"] < 0.1 and divergence["reason"]
-    _, stable, _ = run("docking_case2")
+    assert summary["status"] == "stopped by FMU" and summary["failure"]["instance"] == "plant"
+    assert divergence["detected"] and divergence["time"] == pytest.approx(1e-3)
+    assert "no longer finite" in divergence["reason"]
+    assert not summary["metrics"]["tracking"]["docked"]
+    stable, _ = run("docking_case2")
     assert not stable["metrics"]["divergence"]["detected"]

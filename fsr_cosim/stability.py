@@ -19,7 +19,8 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-from .errors import MasterError
+from master.errors import MasterError
+
 from .metrics import DOCKING_DEADLINE_S
 
 PERIOD_DIGITS = 4  # significant digits of a probed T: readable folder names, still << 5 % apart
@@ -40,8 +41,8 @@ class Variant:
     algorithm: str | None = None
 
 
-# issue 6: each variant changes one choice of the paper's final scheme (docking_case2:
-# tracker algorithm 2, tip_acceleration 0, lqr compensation 2 (Eq. 59), design model 1 (M_e*),
+# each variant changes one choice of the paper's final scheme (docking_case2: tracker
+# algorithm 2, tip_acceleration 0, lqr compensation 2 (Eq. 59), design model 1 (M_e*),
 # Gauss-Seidel). The original law (algorithm 1) exists for case 1 only.
 DEFAULT_VARIANTS = (
     Variant("base", "the scenario as it is (docking_case2: the paper's final scheme)"),
@@ -82,12 +83,12 @@ class Tracking:
     final_error: tuple[float, float] | None
 
 
-def tracking_of_summary(summary: dict) -> Tracking:
-    """Docking of one run as its summary.json reports it: the tracking metrics of
-    master/metrics.py (docs/metrics.md), the project's one definition of "docks"."""
-    tracking = summary.get("metrics", {}).get("tracking")
-    if tracking is None:
-        raise StabilityError("the run's summary.json has no tracking metrics (no tracker.e outputs)")
+def tracking_of_metrics(tracking: dict) -> Tracking:
+    """Docking of one run from its tracking metrics (fsr_cosim.metrics.TrackingMetrics,
+    docs/metrics.md: the project's one definition of "docks"); StabilityError when the run
+    has none (no tracker.e outputs)."""
+    if not tracking:
+        raise StabilityError("the run has no tracking metrics (no tracker.e outputs)")
     final = tracking.get("error_final") or {}
     position, orientation = final.get("position"), final.get("orientation")
     return Tracking(docked=bool(tracking["docked"]), settling_time=tracking["settling_time"],

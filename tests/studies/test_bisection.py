@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from master.cli import parse_override
-from master.stability import (DEFAULT_VARIANTS, Bisection, StabilityError, Tracking, describe,
-                              log_grid, tracking_of_summary, variants_named)
+from master.plan import parse_override
+from fsr_cosim.stability import (DEFAULT_VARIANTS, Bisection, StabilityError, Tracking, describe,
+                              log_grid, tracking_of_metrics, variants_named)
 
 
 def search(predicate, t_min=1e-4, t_max=1e-2, tolerance=0.05, grid_points=2) -> Bisection:
@@ -86,16 +86,14 @@ def test_bad_brackets_tolerances_and_unasked_periods_are_refused():
 
 # ---------------------------------------------------------------------- docking verdict
 def test_the_verdict_is_the_runs_own_tracking_metrics():
-    """The map judges a run by summary.json["metrics"]["tracking"] (master/metrics.py, tested
-    in tests/master/test_metrics.py): one definition of docking for the whole project."""
-    summary = {"metrics": {"tracking": {"docked": True, "settling_time": 0.88,
-                                        "error_final": {"position": 1e-6, "orientation": 2e-7}}}}
-    assert tracking_of_summary(summary) == Tracking(True, 0.88, (1e-6, 2e-7))
-    stopped = {"metrics": {"tracking": {"docked": False, "settling_time": None,
-                                        "error_final": {"position": None, "orientation": None}}}}
-    assert tracking_of_summary(stopped) == Tracking(False, None, None)
+    """The map judges a run by its tracking metrics (fsr_cosim/metrics.py, tested in
+    tests/studies/test_metrics.py): one definition of docking for the whole project."""
+    tracking = {"docked": True, "settling_time": 0.88, "error_final": {"position": 1e-6, "orientation": 2e-7}}
+    assert tracking_of_metrics(tracking) == Tracking(True, 0.88, (1e-6, 2e-7))
+    stopped = {"docked": False, "settling_time": None, "error_final": {"position": None, "orientation": None}}
+    assert tracking_of_metrics(stopped) == Tracking(False, None, None)
     with pytest.raises(StabilityError, match="no tracking metrics"):
-        tracking_of_summary({"metrics": {}})
+        tracking_of_metrics({})
 
 
 def test_outcome_texts_name_what_the_run_did():

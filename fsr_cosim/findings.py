@@ -1,47 +1,43 @@
-"""Run the scenarios and studies of the findings and write docs/findings.md from their
-summary.json files (no number in the document is typed by hand).
+"""The findings writer: run every scenario and study of docs/findings.md and write the
+document from their results (no number in it is typed by hand): `master findings`.
 
-    .venv/bin/python docs/make_findings.py [--jobs N] [--out results/findings] [--skip-runs]
-
-Every run is a `master run` subprocess (a pythonfmu FMU cannot be unloaded, so runs do not
-share a process); --skip-runs rewrites the document from the summaries already there.
+Each run is a RunRequest in a process of its own (fsr_cosim.runs.run_apart), the stability
+map a `make_map`; the figures are drawn from the runs' results. With run=False the document
+is rewritten from the runs already in the output folder.
 """
 from __future__ import annotations
 
-import argparse
 import json
-import shutil
-import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
+from .figures import bursting_figure, read_run, run_figures
+from .runs import RunRequest, run_apart
+from .stability import DEFAULT_VARIANTS
+from .stability_map import MAP_JSON, MAP_PNG, MapSettings, make_map
+
 XI0_ZERO = tuple(f"plant.q0[{i}]=0" for i in range(7, 17))
+MAP_SETTINGS = MapSettings(t_min=1e-4, t_max=1e-2, tolerance=0.05, grid_points=2, stop_time=None)
 
 
 @dataclass(frozen=True)
 class Run:
-    """One `master run`: a scenario, its stop time, --set overrides and other options."""
+    """One run of the findings: a scenario, its stop time, --set overrides, step, algorithm."""
 
     name: str
     scenario: str
     what: str
     stop: float | None = None
     sets: tuple[str, ...] = ()
-    options: tuple[str, ...] = ()
+    step: float | None = None
+    algorithm: str | None = None
 
-    def command(self, out: Path) -> list[str]:
-        args = [str(REPO / ".venv/bin/master"), "run", str(REPO / "build/ssp" / f"{self.scenario}.ssp"),
-                "--out", str(out / self.name), "--quiet", *self.options]
-        if self.stop is not None:
-            args += ["--stop", repr(self.stop)]
-        for assignment in self.sets:
-            args += ["--set", assignment]
-        return args
+    def request(self, ssp: Path, out: Path) -> RunRequest:
+        return RunRequest(ssp / f"{self.scenario}.ssp", step=self.step, stop=self.stop,
+                          algorithm=self.algorithm, sets=self.sets, out=out / self.name)
 
 
 SCENARIO_RUNS = [
@@ -49,15 +45,14 @@ SCENARIO_RUNS = [
     Run("docking_case2", "docking_case2", "final scheme, case 2, T = 1 ms"),
     Run("docking_paper_T", "docking_paper_T", "docking_case2 at the paper's T = 1 ms"),
     Run("bursting", "bursting", "original law, rigid plant, T = 2 ms"),
-    Run("bursting_1ms", "bursting", "original law, rigid plant, T = 1 ms", options=("--step", "1e-3")),
-    Run("bursting_fine", "bursting", "original law, rigid plant, T = 0.1 ms", options=("--step", "1e-4")),
+    Run("bursting_1ms", "bursting", "original law, rigid plant, T = 1 ms", step=1e-3),
+    Run("bursting_fine", "bursting", "original law, rigid plant, T = 0.1 ms", step=1e-4),
     Run("bursting_modified", "bursting", "modified law, eps_sat = 0.04 = delta_i T, rigid plant, T = 2 ms",
         sets=("tracker.algorithm=2", "tracker.eps_sat=0.04")),
     Run("bursting_modified_narrow", "bursting", "modified law, eps_sat = 0.02, rigid plant, T = 2 ms",
         sets=("tracker.algorithm=2",)),
     Run("instability", "instability", "Eq. (50) compensation, T = 1 ms"),
-    Run("instability_fine", "instability", "Eq. (50) compensation, T = 0.1 ms", options=("--step", "1e-4"),
-        stop=0.5),
+    Run("instability_fine", "instability", "Eq. (50) compensation, T = 0.1 ms", step=1e-4, stop=0.5),
     Run("no_vibration_control", "no_vibration_control", "LQR disabled, T = 1 ms"),
 ]
 
@@ -73,17 +68,12 @@ STUDY_RUNS = [
     Run("tip_acceleration_tau50ms", "docking_paper_T", "term on, low-pass tau = 50 ms", stop=2.0,
         sets=("tracker.tip_acceleration=1", "tracker.tip_acceleration_tau=0.05")),
     Run("jacobi", "docking_paper_T", "Jacobi coupling (one sample of delay), T = 1 ms", stop=2.0,
-        options=("--algorithm", "jacobi")),
+        algorithm="jacobi"),
     Run("design_M_e", "docking_paper_T", "LQR designed on M_e (Eq. 51), T = 1 ms", stop=2.0,
         sets=("lqr.design_model=0",)),
     Run("design_full_star", "docking_paper_T", "LQR on M_e*, C_e*, K_e* (Eqs. 62-63), T = 1 ms", stop=2.0,
         sets=("lqr.design_model=2",)),
 ]
-
-
-def execute(run: Run, out: Path) -> None:
-    result = subprocess.run(run.command(out), capture_output=True, text=True)
-    (out / f"{run.name}.log").write_text(result.stdout + result.stderr)
 
 
 def summary(out: Path, run: Run) -> dict:
@@ -138,7 +128,6 @@ def burst_mean_table(out: Path) -> str:
     """In every burst window of the 2 ms run's Fx: the alternation's amplitude and the window
     mean against the fine-step run's mean over the same window (the paper: "its mean value is
     close to the results of the corresponding continuous-time system")."""
-    from master.figures import read_run
     bursting = next(run for run in SCENARIO_RUNS if run.name == "bursting")
     starts = summary(out, bursting)["metrics"]["bursts"]["starts"].get("tracker.F[1]", [])
     coarse, fine = read_run(out / "bursting"), read_run(out / "bursting_fine")
@@ -156,7 +145,7 @@ def burst_mean_table(out: Path) -> str:
 
 def loop_gain_table() -> str:
     """rho of the tip-acceleration loop at Eq. (67) against the initial deflection."""
-    from fsr.analysis import start_loop_gain
+    from .analysis import start_loop_gain
     lines = ["| xi(0) on every function | measured tip acceleration [m/s^2] | rho(L) per sample |",
              "|---|---|---|"]
     for xi0 in (0.0, 0.0025, 0.005, 0.01):
@@ -168,7 +157,7 @@ def loop_gain_table() -> str:
 
 def map_table(out: Path) -> str:
     """The stability map that `master map` wrote into out/map, as a table."""
-    path = out / "map" / "stability_map.json"
+    path = out / "map" / MAP_JSON
     if not path.is_file():
         return "(not run)"
     data = json.loads(path.read_text())
@@ -182,45 +171,33 @@ def map_table(out: Path) -> str:
     return "\n".join(lines)
 
 
-def draw_figures(out: Path) -> None:
-    """The paper-like figures (master report) and the map's figure, into docs/figures."""
-    figures = REPO / "docs" / "figures"
-    subprocess.run([str(REPO / ".venv/bin/master"), "report", str(out / "docking_case1"),
-                    str(out / "docking_case2"), "--bursting", str(out / "bursting"),
-                    str(out / "bursting_fine"), "--out", str(figures)], check=True)
-    shutil.copyfile(out / "map" / "stability_map.png", figures / "stability_map.png")
+def draw_figures(repo: Path, out: Path) -> None:
+    """The paper-like figures (as `master report`) and the map's figure, into docs/figures."""
+    figures = repo / "docs" / "figures"
+    for name in ("docking_case1", "docking_case2"):
+        run_figures(read_run(out / name), figures)
+    bursting_figure(read_run(out / "bursting"), read_run(out / "bursting_fine"), figures / "fig3_bursting.png")
+    (figures / MAP_PNG).write_bytes((out / "map" / MAP_PNG).read_bytes())
 
 
-def run_map(out: Path, workers: int) -> None:
-    subprocess.run([str(REPO / ".venv/bin/master"), "map", str(REPO / "build/ssp/docking_case2.ssp"),
-                    "--workers", str(workers), "--out", str(out / "map"), "--quiet"], check=True)
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=REPO / "results" / "findings")
-    parser.add_argument("--skip-runs", action="store_true")
-    arguments = parser.parse_args(argv)
-    out = arguments.out
+def write_findings(repo: Path, out: Path, jobs: int = 2, run: bool = True) -> Path:
+    """Run everything (unless not `run`) into `out` and write repo/docs/findings.md from
+    repo/docs/findings.template.md; -> the document's path."""
     out.mkdir(parents=True, exist_ok=True)
     runs = SCENARIO_RUNS + STUDY_RUNS
-    if not arguments.skip_runs:
-        with ThreadPoolExecutor(arguments.jobs) as pool:
-            for done, _ in enumerate(pool.map(lambda r: execute(r, out), runs), start=1):
-                print(f"{done}/{len(runs)} runs done", file=sys.stderr)
-        run_map(out, arguments.jobs)
-    draw_figures(out)
-    template = (REPO / "docs" / "findings.template.md").read_text()
+    if run:
+        ssp = repo / "build" / "ssp"
+        print(f"{len(runs)} runs, {jobs} at a time", file=sys.stderr)
+        run_apart([r.request(ssp, out) for r in runs], jobs)
+        make_map(ssp / "docking_case2.ssp", DEFAULT_VARIANTS, MAP_SETTINGS, out / "map", workers=jobs,
+                 progress=sys.stderr.isatty())
+    draw_figures(repo, out)
+    template = (repo / "docs" / "findings.template.md").read_text(encoding="utf-8")
     text = (template.replace("{{SCENARIOS}}", table(SCENARIO_RUNS, out))
             .replace("{{STUDIES}}", table(STUDY_RUNS, out))
             .replace("{{LOOP_GAIN}}", loop_gain_table())
             .replace("{{MAP}}", map_table(out))
             .replace("{{BURST_MEANS}}", burst_mean_table(out)))
-    (REPO / "docs" / "findings.md").write_text(text)
-    print(REPO / "docs" / "findings.md")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    document = repo / "docs" / "findings.md"
+    document.write_text(text, encoding="utf-8")
+    return document

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 
-from master.build import repository_root
 
 FMU_SOURCE = Path(__file__).parent / "fmus" / "ms_decay.py"
 SSD = """<?xml version="1.0" encoding="UTF-8"?>
@@ -55,9 +54,6 @@ def _decay_docks(period: float, rate: float, stop: float) -> bool:
 
 
 @pytest.fixture(scope="session")
-def docking_case2() -> Path:
-    """build/ssp/docking_case2.ssp (made by `master build`, as CI does before the tests)."""
-    path = repository_root() / "build" / "ssp" / "docking_case2.ssp"
-    if not path.is_file():
-        pytest.fail(f"{path} is missing: run `master build` first")
-    return path
+def docking_case2(archives) -> Path:
+    """docking_case2.ssp packed with the FMUs built for the test session."""
+    return archives["docking_case2"]

@@ -8,8 +8,10 @@ import json
 import pytest
 
 from master.cli import main
-from master.stability import DEFAULT_VARIANTS, Variant
-from master.stability_map import MAP_CSV, MAP_JSON, MAP_PNG, MapSettings, make_map
+
+pytestmark = pytest.mark.slow
+from fsr_cosim.stability import DEFAULT_VARIANTS, Variant
+from fsr_cosim.stability_map import MAP_CSV, MAP_JSON, MAP_PNG, MapSettings, make_map
 
 T_MIN, T_MAX, STOP = 0.01, 0.3, 1.5
 
@@ -43,7 +45,7 @@ def test_local_cluster_map_of_two_variants(decay_scenario, decay_docks, tmp_path
     assert float(table[0]["largest_docking_T_s"]) == by_name["slow"]["largest_docking_T_s"]
     assert int(table[1]["runs"]) == len(by_name["fast"]["probes"])
     assert (tmp_path / MAP_PNG).stat().st_size > 5000
-    # one folder per run with its summary, the CSV dropped
+    # one folder per run with its summary, no CSV
     runs = sorted((tmp_path / "runs" / "fast").iterdir())
     assert len(runs) == len(by_name["fast"]["probes"])
     for folder in runs:
@@ -95,7 +97,7 @@ def test_every_default_variant_is_a_valid_run_of_docking_case2(docking_case2, ca
 
 def test_a_variant_setting_an_unknown_parameter_stops_the_map(decay_scenario, tmp_path):
     settings = MapSettings(t_min=T_MIN, t_max=T_MAX, tolerance=0.1, grid_points=2, stop_time=STOP)
-    from master.stability import StabilityError
+    from fsr_cosim.stability import StabilityError
     with pytest.raises(StabilityError, match="tracker.nope"):
         make_map(decay_scenario, (Variant("bad", "", ("tracker.nope=1",)),), settings, tmp_path,
                  workers=1, progress=False)

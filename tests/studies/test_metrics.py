@@ -1,6 +1,6 @@
-"""The run metrics (master/metrics.py): the definitions on synthetic series, the observers
+"""The run metrics (fsr_cosim/metrics.py): the definitions on synthetic series, the observers
 on hand-fed rows, and short runs of the project's scenarios through the master; and the
-figures (master/figures.py) drawn from those runs."""
+figures (fsr_cosim/figures.py) drawn from those runs."""
 from __future__ import annotations
 
 import json
@@ -8,21 +8,28 @@ import json
 import numpy as np
 import pytest
 
+from fsr_cosim.build import repository_root
+from fsr_cosim.figures import plant_robot, read_run
+from fsr_cosim.metrics import (BURST_FLOOR, DivergenceDetector, burst_flags, metric_observers,
+                               tip_metrics, tracking_metrics)
+from fsr_cosim.names import DIVERGENCE_CATEGORY
+from fsr_cosim.runs import RunRequest, run_here
+from master.api import run_scenario
 from master.cli import main
-from master.engine import COMPLETED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, Outcome, run
-from master.metrics import (BURST_FLOOR, DivergenceDetector, burst_flags, metric_observers,
-                            tip_metrics, tracking_metrics)
 from master.observers import Observer, SummaryWriter
+from master.outcome import COMPLETED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, FmuFailure, Outcome
 from master.pack import pack_scenario
-from master.build import repository_root
 from master.plan import Experiment, RunOptions, prepare
 
 REPO_SSP = repository_root() / "ssp"
 T = 1e-3
 
 
-def outcome(status=COMPLETED, time=1.0, message="done") -> Outcome:
-    return Outcome(status=status, time=time, message=message, steps=1, wall_time_s=0.0)
+TIP_BOUND = 1.0
+
+
+def outcome(status=COMPLETED, time=1.0, message="done", failure=None) -> Outcome:
+    return Outcome(status=status, time=time, message=message, steps=1, wall_time_s=0.0, failure=failure)
 
 
 # --- burst windows -----------------------------------------------------------------------
@@ -119,7 +126,7 @@ def feed(observers, rows, step=T):
 def test_controller_columns_are_read_one_sample_back_and_plant_columns_at_their_row():
     rows = [[0, 0, 0, 0, 0.01, 0, 0]] + [[k, 1e-3 * (k < 5) + 1e-4, 0, 0, 0.01 * k, 0, 0]
                                          for k in range(1, 11)]
-    observers = metric_observers()
+    observers = metric_observers(TIP_BOUND)
     assert feed(observers, rows) == []
     for observer in observers:
         observer.on_end(outcome(time=0.01))
@@ -138,26 +145,29 @@ def test_divergence_stops_at_the_tip_bound_or_a_non_finite_value():
     reasons = feed([tips], [[0, 0, 0, 0, 0.01 * k, 0, 0] for k in range(10)])
     assert reasons[0].startswith("tip deflection |plant.u_tip[1]| = 0.06 m exceeds the bound 0.05 m at t = 0.006 s")
     assert tips.metrics()["time"] == pytest.approx(0.006)
-    nan = DivergenceDetector()
+    nan = DivergenceDetector(TIP_BOUND)
     assert feed([nan], [[0] * 7, [0, np.nan, 0, 0, 0, 0, 0]])[0] == "non-finite value of tracker.e[1] at t = 0.001 s"
 
 
 def test_a_plant_stopping_on_a_non_finite_state_is_a_divergence_another_stop_is_not():
-    message = ("plant: fmi2DoStep returned Discard at t=0.2 s: plant: the step from t = 0.2 s to "
-               "0.201 s failed: the state is no longer finite")
-    detector = DivergenceDetector()
+    said = "plant: the step from t = 0.2 s to 0.201 s failed: the state is no longer finite"
+    message = f"plant: fmi2DoStep returned Discard at t=0.2 s: {said}"
+    failure = FmuFailure("plant", "fmi2DoStep", "Discard", 0.2, ((DIVERGENCE_CATEGORY, said),))
+    detector = DivergenceDetector(TIP_BOUND)
     feed([detector], [[0] * 7])
-    detector.on_end(outcome(STOPPED_BY_FMU, 0.2, message))
+    detector.on_end(outcome(STOPPED_BY_FMU, 0.2, message, failure))
     assert detector.metrics() | {"time": 0} == {"detected": True, "time": 0, "reason": message, "tip_bound_m": 1.0}
     assert detector.metrics()["time"] == pytest.approx(0.201)
-    other = DivergenceDetector()
-    feed([other], [[0] * 7])
-    other.on_end(outcome(STOPPED_BY_FMU, 0.2, "lqr: fmi2DoStep returned Discard at t=0.2 s: Riccati"))
-    assert not other.metrics()["detected"]
+    for other_failure in (FmuFailure("lqr", "fmi2DoStep", "Discard", 0.2, (("logStatusError", "Riccati"),)),
+                          FmuFailure("plant", "fmi2DoStep", "Discard", 0.2, (("logStatusError", said),))):
+        other = DivergenceDetector(TIP_BOUND)
+        feed([other], [[0] * 7])
+        other.on_end(outcome(STOPPED_BY_FMU, 0.2, "stopped", other_failure))
+        assert not other.metrics()["detected"]
 
 
 def test_metrics_of_absent_columns_are_left_out_of_the_summary(tmp_path):
-    observers = metric_observers()
+    observers = metric_observers(TIP_BOUND)
     experiment = Experiment(0.0, 0.002, T, 2, "jacobi")
     summary = SummaryWriter(tmp_path / "summary.json", [Observer(), *observers])
 
@@ -179,44 +189,13 @@ def scenarios(built_fmus, tmp_path_factory):
     out = tmp_path_factory.mktemp("ssp")
     fmu_dir = next(iter(built_fmus.values())).parent
     return {name: pack_scenario(REPO_SSP / name, fmu_dir, out / f"{name}.ssp")
-            for name in ("bursting", "instability", "docking_case2")}
-
-
-def run_cli(scenario, out, *options):
-    code = main(["run", str(scenario), "--out", str(out), "--quiet", "--output", "tracker.F", *options])
-    return code, json.loads((out / "summary.json").read_text())
-
-
-def test_the_original_law_bursts_at_2ms_near_0_7s(scenarios, tmp_path):
-    code, summary = run_cli(scenarios["bursting"], tmp_path, "--step", "0.002", "--stop", "0.9")
-    assert code == 0
-    bursts = summary["metrics"]["bursts"]
-    assert bursts["window_samples"] == 50 and bursts["total"] >= 4
-    assert 0.7 in bursts["starts"]["tracker.F[1]"]
-    assert summary["metrics"]["commands"]["peak"]["tracker.F[1]"] > 5000.0
-    assert "tips" in summary["metrics"] and "lqr.tau[1]" in bursts["windows"]
-
-
-def test_eq50_compensation_diverges_at_the_first_step_with_exit_code_3(scenarios, tmp_path):
-    code, summary = run_cli(scenarios["instability"], tmp_path, "--stop", "0.01")
-    assert code == 3 and summary["status"] == STOPPED_BY_FMU
-    divergence = summary["metrics"]["divergence"]
-    assert divergence["detected"] and divergence["time"] == pytest.approx(0.001)
-    assert "no longer finite" in divergence["reason"]
-    assert not summary["metrics"]["tracking"]["docked"]
-
-
-def test_eq59_otherwise_the_same_does_not_diverge(scenarios, tmp_path):
-    code, summary = run_cli(scenarios["instability"], tmp_path, "--stop", "0.03",
-                            "--set", "lqr.compensation=2")
-    assert code == 0 and not summary["metrics"]["divergence"]["detected"]
-    assert summary["metrics"]["tips"]["peak"][0] < 0.1
+            for name in ("bursting", "docking_case2")}
 
 
 def test_an_observer_divergence_stops_the_run_cleanly(scenarios, tmp_path):
     plan = prepare(scenarios["docking_case2"], tmp_path, RunOptions(stop_time=0.05))
     observers = metric_observers(tip_bound=0.025)
-    result = run(plan, observers)
+    result = run_scenario(plan, None, observers)
     divergence = observers[-1].metrics()
     assert result.status == STOPPED_BY_OBSERVER and divergence["detected"]
     assert 0.0 < divergence["time"] == result.time < 0.05
@@ -228,10 +207,10 @@ def test_an_observer_divergence_stops_the_run_cleanly(scenarios, tmp_path):
 
 def test_report_draws_the_paper_figures_from_run_folders(scenarios, tmp_path):
     docking, discrete, fine = tmp_path / "docking", tmp_path / "discrete", tmp_path / "fine"
-    assert main(["run", str(scenarios["docking_case2"]), "--out", str(docking), "--quiet", "--stop", "0.02"]) == 0
-    for folder, step in ((discrete, "0.002"), (fine, "0.0005")):
-        assert main(["run", str(scenarios["bursting"]), "--out", str(folder), "--quiet", "--stop", "0.1",
-                     "--step", step, "--output", "tracker.F"]) == 0
+    run_here(RunRequest(scenarios["docking_case2"], stop=0.02, sets=("plant.L0=3",), out=docking))
+    for folder, step in ((discrete, 2e-3), (fine, 5e-4)):
+        run_here(RunRequest(scenarios["bursting"], step=step, stop=0.1, out=folder, columns=("tracker.F",)))
+    assert plant_robot(read_run(docking)).parameters.L0 == 3.0  # the run's robot, not the default
     figures = tmp_path / "figures"
     assert main(["report", str(docking), str(discrete), "--bursting", str(discrete), str(fine),
                  "--out", str(figures)]) == 0

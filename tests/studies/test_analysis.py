@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fsr.analysis import start_loop_gain
+from fsr_cosim.analysis import start_loop_gain
 from fsr.filters import FirstOrderLowPass
 
 

@@ -16,11 +16,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from .plant import PlantModel
-from .robot import N_RIGID, Robot, paper_initial_state
-from .target import Eq66Trajectory
-from .tracking import Measurement, TrackerSettings, TrackingLaw
-from .vibration import LqrSettings, VibrationController
+from fsr.plant import PlantModel
+from fsr.robot import N_RIGID, Robot, paper_initial_state
+from fsr.target import Eq66Trajectory
+from fsr.tracking import Measurement, TrackerSettings, TrackingLaw
+from fsr.vibration import LqrSettings, VibrationController
 
 
 def closed_loop_tip_acceleration(robot: Robot, law: TrackingLaw, lqr: VibrationController,

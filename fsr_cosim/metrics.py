@@ -14,8 +14,9 @@ so that the observers run on any scenario. Definitions (docs/metrics.md):
 * tips: |u_tip| of each arm (m): peak, final, and the largest over the last FINAL_WINDOW_S.
 * commands: peak |value| of every tracker.F and lqr.tau column (N, N m).
 * bursts: consecutive windows of BURST_WINDOW_S of command samples, see `burst_flags`.
-* divergence: a tip deflection beyond TIP_BOUND_M, a non-finite value in a row, or the
-  plant stopping the run on a non-finite state; the first two stop the run (exit code 4).
+* divergence: a tip deflection beyond TIP_BOUND_FRACTION of the shorter arm, a non-finite
+  value in a row, or the plant stopping the run on a non-finite state (logged in its FMI log
+  category DIVERGENCE_CATEGORY); the first two stop the run (exit code 4).
 """
 from __future__ import annotations
 
@@ -24,8 +25,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .engine import COMPLETED, STOPPED_BY_FMU, Outcome
-from .observers import Observer
+from master.observers import Observer
+from master.outcome import COMPLETED, Outcome
+from master.plan import RunPlan
+
+from .names import COMMAND_PREFIXES, DIVERGENCE_CATEGORY, ERROR_COLUMNS, PLANT, TIP_COLUMNS
 
 POSITION_BOUND_M = 1e-3
 ORIENTATION_BOUND_RAD = 1e-3
@@ -41,16 +45,14 @@ BURST_RATIO = 2.0 * math.sqrt(2.0)
 # burst: numerical noise of the controllers' ill-conditioned solves, no effect on the plant
 BURST_FLOOR = 1e-3
 MIN_WINDOW_SAMPLES = 5
-# 0.1 L with L1 = L2 = 10 m (Eq. 65): ten times the largest deflection of a docking run
-# (0.098 m), and where the plant's small-deflection beam model (no foreshortening) stops
-# being a model of the arm
-TIP_BOUND_M = 1.0
+# a tip deflection of a tenth of the shorter arm's length: with L1 = L2 = 10 m (Eq. 65), ten
+# times the largest deflection of a docking run (0.098 m), and where the plant's
+# small-deflection beam model (no foreshortening) stops being a model of the arm
+TIP_BOUND_FRACTION = 0.1
+ARM_LENGTHS = ("L1", "L2")  # the plant's parameters of the arms' lengths (m)
 TIME_TOLERANCE = 1e-9  # relative to the step, for comparisons of sample times
 
-ERROR_COLUMNS = ("tracker.e[1]", "tracker.e[2]", "tracker.e[3]")
-TIP_COLUMNS = ("plant.u_tip[1]", "plant.u_tip[2]")
-COMMAND_PREFIXES = ("tracker.F[", "lqr.tau[")
-PLANT_PREFIX = "plant."
+PLANT_PREFIX = f"{PLANT}."
 NO_ERROR = {"position": None, "orientation": None}
 
 
@@ -183,7 +185,7 @@ class DivergenceDetector(Observer):
 
     name = "divergence"
 
-    def __init__(self, tip_bound: float = TIP_BOUND_M):
+    def __init__(self, tip_bound: float):
         self.tip_bound = tip_bound
         self.time: float | None = None
         self.reason: str | None = None
@@ -221,9 +223,25 @@ class DivergenceDetector(Observer):
                 "tip_bound_m": self.tip_bound}
 
 
-def metric_observers(tip_bound: float = TIP_BOUND_M) -> list[Observer]:
+def study_observers(plan: RunPlan) -> list[Observer]:
+    """The metric observers of a run of `plan` (metric_observers): they report nothing for
+    a scenario without the project's instances. Divergence is a tip deflection beyond
+    TIP_BOUND_FRACTION of the plant's shorter arm L1, L2 as the run sets them (the FMU's
+    start values where it does not); no tip bound without such a plant."""
+    plant = plan.fmus.get(PLANT)
+    arms = [plant.variables.get(name) for name in ARM_LENGTHS] if plant else []
+    if not arms or None in arms:
+        return metric_observers(math.inf)
+    lengths = {arm.name: float(arm.start) for arm in arms}
+    lengths.update({p.name: float(p.value) for p in plan.parameters
+                    if p.component == PLANT and p.name in lengths})
+    return metric_observers(TIP_BOUND_FRACTION * min(lengths.values()))
+
+
+def metric_observers(tip_bound: float) -> list[Observer]:
     """The metric observers of a run, in the order the engine must call them (the record
-    first); hand them to SummaryWriter as sources."""
+    first), divergence at a tip deflection beyond `tip_bound` (m); hand them to
+    SummaryWriter as sources."""
     record = RunRecord()
     return [record, TrackingMetrics(record), TipMetrics(record), CommandMetrics(record),
             BurstMetrics(record), DivergenceDetector(tip_bound)]
@@ -340,6 +358,6 @@ def divergence_reason(values: np.ndarray, variables: Sequence[str], tips: np.nda
 
 def plant_stopped_non_finite(outcome: Outcome) -> bool:
     """Whether the plant stopped the run because its state or acceleration stopped being
-    finite (its message: ``plant: doStep returned ... no longer finite``)."""
-    return (outcome.status == STOPPED_BY_FMU and outcome.message.startswith(PLANT_PREFIX[:-1] + ":")
-            and "no longer finite" in outcome.message)
+    finite: it logged a message in DIVERGENCE_CATEGORY before its call failed."""
+    failure = outcome.failure
+    return failure is not None and failure.instance == PLANT and failure.logged(DIVERGENCE_CATEGORY)

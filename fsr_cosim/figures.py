@@ -13,12 +13,15 @@ from __future__ import annotations
 import csv
 import json
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .errors import MasterError
+from master.errors import MasterError
+from master.plotting import DPI, new_figure
+
+from .names import PLANT
 
 SNAPSHOTS = 11
 BASE_COLOR, ARM_COLORS = "0.4", ("tab:blue", "tab:green", "tab:red")
@@ -38,6 +41,7 @@ class RunResults:
     columns: dict[str, np.ndarray]
     step_size: float
     status: str
+    parameters: dict[str, object]
 
     def has(self, *names: str) -> bool:
         return all(name in self.columns for name in names)
@@ -58,14 +62,21 @@ def read_run(folder: Path) -> RunResults:
         raise ReportError(f"{folder}: cannot read the run's results ({error})") from error
     return RunResults(name=summary["scenario"], times=table[:, 0],
                       columns={name: table[:, i] for i, name in enumerate(names) if i},
-                      step_size=summary["step_size"], status=summary["status"])
+                      step_size=summary["step_size"], status=summary["status"],
+                      parameters=summary.get("parameters", {}))
+
+
+def plant_robot(run: RunResults):
+    """The Robot the run's plant simulated: its robot parameters as the run applied them,
+    the FMU's defaults (Eq. 65) for those it did not set."""
+    from fsr.robot import Robot, RobotParameters
+    defaults = asdict(RobotParameters())
+    applied = {name: float(run.parameters.get(f"{PLANT}.{name}", value)) for name, value in defaults.items()}
+    return Robot(RobotParameters(**applied))
 
 
 def _figure(rows: int = 1, height: float = 3.2):
-    import matplotlib
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-    figure = Figure(figsize=(8, height * rows), layout="constrained")
+    figure = new_figure(height=height * rows)
     return figure, figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
 
 
@@ -81,15 +92,14 @@ def _series(run: RunResults, panels: Sequence[tuple[str, Sequence[str]]], title:
             ax.legend(fontsize="small")
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(f"{title}: {run.name}, T = {run.step_size:g} s ({run.status})")
-    figure.savefig(path, dpi=110)
+    figure.savefig(path, dpi=DPI)
     return path
 
 
 def configuration_figure(run: RunResults, path: Path) -> Path:
     """Fig. 4: the robot (base, flexible arms 1 and 2, end effector) at SNAPSHOTS evenly spaced
     times, the end effector's path and the target's, in the inertial plane (m)."""
-    from fsr.robot import Robot
-    robot = Robot()
+    robot = plant_robot(run)
     q = run.vector("plant.q", 16)
     figure, (ax,) = _figure(height=6.5)
     half = robot.parameters.L0
@@ -116,7 +126,7 @@ def configuration_figure(run: RunResults, path: Path) -> Path:
     ax.set_ylabel("Y (m)")
     ax.set_title(f"Robot configuration every {run.times[-1] / (SNAPSHOTS - 1):.2g} s: {run.name}, "
                  f"T = {run.step_size:g} s")
-    figure.savefig(path, dpi=110)
+    figure.savefig(path, dpi=DPI)
     return path
 
 
@@ -161,5 +171,5 @@ def bursting_figure(discrete: RunResults, fine: RunResults, path: Path, column: 
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
     path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
+    figure.savefig(path, dpi=DPI)
     return path

@@ -1,6 +1,6 @@
-"""The stability map on Dask: every probe of every variant's bisection (master.stability) is
-one `master run` on a worker process, and each variant's next probe is submitted as soon as
-its last one returned, so the variants' searches run concurrently.
+"""The stability map on Dask: every probe of every variant's bisection (fsr_cosim.stability)
+is one run (master.api.run_scenario) in a worker process, and each variant's next probe is
+submitted as soon as its last one returned, so the variants' searches run concurrently.
 
 Workers: a LocalCluster of `workers` processes (one thread each, BLAS on one thread) unless
 the address of a running scheduler is given; there the workers need this project installed
@@ -9,23 +9,25 @@ them). Each run loads its FMUs in the worker's own process (pythonfmu FMUs canno
 unloaded; nothing FMU-related crosses a process boundary).
 
 Output folder: stability_map.json, stability_map.csv, stability_map.png and runs/<variant>/
-T_<T>/ with each run's summary.json and probe.json (the verdict); the runs' CSVs (only the
-tracking error is recorded) are dropped.
+T_<T>/ with each run's summary.json and probe.json (the verdict); the runs write no CSV (the
+engine records only what the metrics read).
 """
 from __future__ import annotations
 
 import contextlib
 import csv
-import io
 import json
 import os
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from .stability import Bisection, Bracket, StabilityError, Variant, describe, tracking_of_summary
+from master.errors import MasterError
+from master.plotting import DPI, new_figure
+
+from .runs import RunRequest, run_here
+from .stability import Bisection, Bracket, StabilityError, Variant, describe, tracking_of_metrics
 
 MAP_JSON, MAP_CSV, MAP_PNG = "stability_map.json", "stability_map.csv", "stability_map.png"
 SINGLE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
@@ -60,37 +62,25 @@ class ProbeRequest:
 
 @dataclass(frozen=True)
 class ProbeResult:
-    """What a run did: master's exit code, whether it docked, a one-line outcome, its
-    summary.json (None if none was written) and what it printed on stderr."""
+    """What a run did: whether it docked, a one-line outcome and its summary (the document
+    of summary.json; None when the scenario could not be run as asked, `error` then says why)."""
 
-    exit_code: int
     docks: bool
     outcome: str
     summary: dict | None
-    stderr: str
+    error: str | None = None
 
 
 def run_probe(request: ProbeRequest) -> ProbeResult:
-    """Run `master run` in this (worker) process into a temporary folder, recording only the
-    tracking error, and judge docking. Exit code 2 (bad input) is returned, not judged."""
-    from .cli import main
-    with tempfile.TemporaryDirectory(prefix="master-map-") as folder:
-        out = Path(folder)
-        argv = ["run", request.scenario, "--step", repr(request.period), "--out", str(out),
-                "--output", "tracker.e", "--quiet"]
-        argv += ["--stop", repr(request.stop_time)] if request.stop_time is not None else []
-        argv += [item for text in request.overrides for item in ("--set", text)]
-        argv += ["--algorithm", request.algorithm] if request.algorithm else []
-        stdout, stderr = io.StringIO(), io.StringIO()
-        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
-            code = main(argv)
-        summary_path = out / "summary.json"
-        summary = json.loads(summary_path.read_text(encoding="utf-8")) if summary_path.is_file() else None
-        if summary is None:
-            return ProbeResult(code, False, f"failed (exit code {code})", None, stderr.getvalue())
-        tracking = tracking_of_summary(summary)
-        return ProbeResult(code, tracking.docked, describe(summary["status"], summary["time"], tracking),
-                           summary, stderr.getvalue())
+    """Run the scenario at T with the variant's choices in this (worker) process, recording
+    only what the metrics read, and judge docking. Bad input is returned, not judged."""
+    try:
+        summary = run_here(RunRequest(Path(request.scenario), step=request.period, stop=request.stop_time,
+                                      algorithm=request.algorithm, sets=request.overrides))
+    except MasterError as error:
+        return ProbeResult(False, "bad input", None, str(error))
+    tracking = tracking_of_metrics(summary["metrics"].get("tracking", {}))
+    return ProbeResult(tracking.docked, describe(summary["status"], summary["time"], tracking), summary)
 
 
 @dataclass(frozen=True)
@@ -163,8 +153,8 @@ def _search(client, scenario: Path, variants: Sequence[Variant], searches: dict[
         for future in pending:
             name, period = running.pop(future.key)
             result: ProbeResult = future.result()
-            if result.exit_code == 2:
-                raise StabilityError(f"variant {name} at T={period!r} s: {result.stderr.strip()}")
+            if result.error is not None:
+                raise StabilityError(f"variant {name} at T={period!r} s: {result.error}")
             _write_run(out / "runs" / name / f"T_{period!r}", result)
             searches[name].record(period, result.docks, result.outcome)
             bar.update()
@@ -177,8 +167,7 @@ def _search(client, scenario: Path, variants: Sequence[Variant], searches: dict[
 
 def _write_run(folder: Path, result: ProbeResult) -> None:
     folder.mkdir(parents=True, exist_ok=True)
-    verdict = {"exit_code": result.exit_code, "docks": result.docks, "outcome": result.outcome,
-               "stderr": result.stderr}
+    verdict = {"docks": result.docks, "outcome": result.outcome}
     (folder / "probe.json").write_text(json.dumps(verdict, indent=2) + "\n", encoding="utf-8")
     if result.summary is not None:
         (folder / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n", encoding="utf-8")
@@ -204,10 +193,7 @@ def write_map(lines: Sequence[VariantMap], scenario: Path, settings: MapSettings
 
 
 def _plot(lines: Sequence[VariantMap], title: str, settings: MapSettings, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-    figure = Figure(figsize=(8, 4.5), layout="constrained")
+    figure = new_figure(height=4.5)
     axes = figure.add_subplot()
     axes.set_yscale("log")
     names = [line.variant.name for line in lines]
@@ -224,4 +210,4 @@ def _plot(lines: Sequence[VariantMap], title: str, settings: MapSettings, path: 
                    f"gray: nothing docks down to t_min = {settings.t_min:g} s", fontsize="medium")
     axes.tick_params(axis="x", labelrotation=20)
     axes.legend(fontsize="small")
-    figure.savefig(path, dpi=110)
+    figure.savefig(path, dpi=DPI)

@@ -1,0 +1,144 @@
+"""How this project plugs into the generic master (master.extensions): the run metrics as
+observers of every run, the subcommands build, report, map and findings, and one-thread BLAS
+around every command.
+
+Published in pyproject.toml under the entry-point group ``master.extensions``.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from master.cli import EXIT_OK, positive_int
+from master.extensions import Extension
+from master.observers import Observer
+from master.plan import RunPlan
+
+from .runs import single_threaded_blas
+
+
+def study_observers(plan: RunPlan) -> list[Observer]:
+    """The run metrics of fsr_cosim.metrics, for every run (imported when a run starts)."""
+    from .metrics import study_observers as observers
+    return observers(plan)
+
+
+def add_commands(commands: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The project's subcommands of `master`."""
+    _add_build(commands, common)
+    _add_report(commands, common)
+    _add_map(commands, common)
+    _add_findings(commands, common)
+
+
+def _add_build(commands, common) -> None:
+    parser = commands.add_parser("build", parents=[common], help="build FMUs and pack scenarios",
+                                 description="Build fmus/<name>/ into OUT/fmus/<name>.fmu, then pack "
+                                             "ssp/<name>/ into OUT/ssp/<name>.ssp.")
+    parser.add_argument("--repo", type=Path, default=Path.cwd(), help="repository root (default .)")
+    parser.add_argument("--out", type=Path, help="output folder for fmus/ and ssp/ (default REPO/build)")
+    parser.set_defaults(handler=_build)
+
+
+def _build(arguments: argparse.Namespace) -> int:
+    from master.pack import pack_scenarios
+
+    from .build import build_fmus
+    repo = arguments.repo.resolve()
+    out = arguments.out.resolve() if arguments.out else repo / "build"
+    fmus = build_fmus(repo, out / "fmus")  # BuildError is a MasterError: exit 2
+    packed = pack_scenarios(repo / "ssp", out / "fmus", out / "ssp")
+    for path in [*fmus, *packed]:
+        print(path)
+    return EXIT_OK
+
+
+def _add_report(commands, common) -> None:
+    parser = commands.add_parser("report", parents=[common], help="draw the paper's figures",
+                                 description="Figures like the paper's Figs. 3-9 (PNG) from the folders "
+                                             "of `master run` (docs/figures.md).")
+    parser.add_argument("runs", type=Path, nargs="*", metavar="RUN_DIR",
+                        help="folders with results.csv and summary.json")
+    parser.add_argument("--bursting", type=Path, nargs=2, metavar=("DISCRETE_DIR", "FINE_DIR"),
+                        help="Fig. 3: Fx of a discrete run over a fine-step run")
+    parser.add_argument("--out", type=Path, default=Path("results") / "figures",
+                        help="output folder (default results/figures)")
+    parser.set_defaults(handler=_report)
+
+
+def _report(arguments: argparse.Namespace) -> int:
+    from .figures import bursting_figure, read_run, run_figures
+    paths = [path for folder in arguments.runs for path in run_figures(read_run(folder), arguments.out)]
+    if arguments.bursting:
+        discrete, fine = (read_run(folder) for folder in arguments.bursting)
+        paths.append(bursting_figure(discrete, fine, arguments.out / "fig3_bursting.png"))
+    for path in paths:
+        print(path)
+    return EXIT_OK
+
+
+def _add_map(commands, common) -> None:
+    parser = commands.add_parser(
+        "map", parents=[common], help="largest sampling period that docks, per variant",
+        description="Stability map: for each variant, the largest T at which the scenario still docks "
+                    "(bisection on a log scale; runs in parallel on Dask). See docs/stability.md.")
+    parser.add_argument("scenario", type=Path, help=".ssp archive or unpacked folder")
+    parser.add_argument("--variants", type=lambda text: text.split(","), metavar="NAMES",
+                        help="comma-separated variant names (default: all; see docs/stability.md)")
+    parser.add_argument("--t-min", type=float, default=1e-4, help="bracket's small end (s), default 1e-4")
+    parser.add_argument("--t-max", type=float, default=1e-2, help="bracket's large end (s), default 1e-2")
+    parser.add_argument("--grid", type=int, default=2, metavar="N",
+                        help="log-spaced probes on the bracket before bisecting (default 2: its ends)")
+    parser.add_argument("--tolerance", type=float, default=0.05,
+                        help="relative width at which bisection stops (default 0.05)")
+    parser.add_argument("--stop", type=float,
+                        help="stop time of each run (s); default the scenario's: a slow divergence "
+                             "can start after 2 s (docs/stability.md)")
+    parser.add_argument("--workers", type=positive_int, help="local worker processes (default: cores)")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a running Dask scheduler")
+    parser.add_argument("--out", type=Path, help="output folder (default results/map_<scenario>)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_map)
+
+
+def _map(arguments: argparse.Namespace) -> int:
+    from .stability import DEFAULT_VARIANTS, variants_named
+    from .stability_map import MAP_CSV, MapSettings, make_map
+    variants = variants_named(arguments.variants) if arguments.variants else DEFAULT_VARIANTS
+    settings = MapSettings(t_min=arguments.t_min, t_max=arguments.t_max, tolerance=arguments.tolerance,
+                           grid_points=arguments.grid, stop_time=arguments.stop)
+    out = arguments.out or Path("results") / f"map_{arguments.scenario.stem}"
+    lines = make_map(arguments.scenario, variants, settings, out, arguments.workers, arguments.scheduler,
+                     progress=not arguments.quiet)
+    for line in lines:
+        bracket = line.bracket
+        print(f"{line.variant.name}: docks up to T={bracket.largest_docking!r} s, fails from "
+              f"T={bracket.smallest_failing!r} s ({bracket.failing_outcome}); {len(bracket.probes)} runs"
+              + (f"; NOT MONOTONIC: docks at {[p.period for p in bracket.violations]}" if bracket.violations else ""))
+    print(f"-> {out / MAP_CSV}")
+    return EXIT_OK
+
+
+def _add_findings(commands, common) -> None:
+    parser = commands.add_parser(
+        "findings", parents=[common], help="run the findings' scenarios and write docs/findings.md",
+        description="Run every scenario and study of docs/findings.md (and the stability map), then "
+                    "write the document from their results: no number in it is typed by hand.")
+    parser.add_argument("--repo", type=Path, default=Path.cwd(), help="repository root (default .)")
+    parser.add_argument("--jobs", type=positive_int, default=2, help="runs at a time (default 2)")
+    parser.add_argument("--out", type=Path, help="folder of the runs (default REPO/results/findings)")
+    parser.add_argument("--skip-runs", action="store_true",
+                        help="rewrite the document from the runs already in --out")
+    parser.set_defaults(handler=_findings)
+
+
+def _findings(arguments: argparse.Namespace) -> int:
+    from .findings import write_findings
+    repo = arguments.repo.resolve()
+    print(write_findings(repo, arguments.out or repo / "results" / "findings", arguments.jobs,
+                         run=not arguments.skip_runs))
+    return EXIT_OK
+
+
+EXTENSION = Extension(name="fsr-cosim", add_commands=add_commands, observers=study_observers,
+                      run_context=single_threaded_blas)
