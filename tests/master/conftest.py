@@ -13,12 +13,13 @@ import pytest
 
 FMU_SOURCES = Path(__file__).parent / "fmus"
 TEST_FMUS = {"MtClock": "mt_clock.py", "MtGain": "mt_gain.py", "MtIntegrator": "mt_integrator.py",
-             "MtFaulty": "mt_faulty.py"}
+             "MtFaulty": "mt_faulty.py", "MtBusy": "mt_busy.py"}
 CONNECTORS = {
     "MtClock": (("t", "output"), ("steps", "output"), ("grid_errors", "output")),
     "MtGain": (("u", "input"), ("y", "output")),
     "MtIntegrator": (("u", "input"), ("x", "output")),
     "MtFaulty": (("u", "input"), ("y", "output")),
+    "MtBusy": (("steps", "output"),),
 }
 HEADER = ('<?xml version="1.0" encoding="UTF-8"?>\n'
           '<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"'
