@@ -15,7 +15,7 @@ from pathlib import Path
 
 from master.api import SUMMARY_FILE, RunOptions, prepare, run_scenario
 from master.observers import CsvWriter, summary_document
-from master.plan import parse_override
+from master.plan import parse_coupling_option, parse_override
 
 RESULTS_FILE = "results.csv"
 
@@ -34,7 +34,8 @@ def single_threaded_blas():
 @dataclass(frozen=True)
 class RunRequest:
     """One run: the scenario (.ssp or folder), the options as on the command line (None:
-    the scenario's), --set texts INSTANCE.PARAM=VALUE, the output folder with the CSV
+    the scenario's), --set texts INSTANCE.PARAM=VALUE, --delay and --rate texts INSTANCE=N,
+    the output folder with the CSV
     columns to write (patterns as --output; None: no CSV) or None for no files at all, and
     whether the run has the study metrics (which stop a diverging run)."""
 
@@ -43,13 +44,17 @@ class RunRequest:
     stop: float | None = None
     algorithm: str | None = None
     sets: tuple[str, ...] = ()
+    delays: tuple[str, ...] = ()
+    rates: tuple[str, ...] = ()
     out: Path | None = None
     columns: tuple[str, ...] | None = ()
     metrics: bool = True
 
     def options(self) -> RunOptions:
         return RunOptions(step_size=self.step, stop_time=self.stop, algorithm=self.algorithm,
-                          overrides=tuple(parse_override(text) for text in self.sets))
+                          overrides=tuple(parse_override(text) for text in self.sets),
+                          delays=tuple(parse_coupling_option("--delay", text) for text in self.delays),
+                          rates=tuple(parse_coupling_option("--rate", text) for text in self.rates))
 
 
 def run_here(request: RunRequest) -> dict:

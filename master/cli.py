@@ -129,6 +129,12 @@ def add_scenario_options(parser: argparse.ArgumentParser) -> None:
                         help="gauss-seidel (default: no added delay) or jacobi (one sample of delay)")
     parser.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
                         dest="overrides", help="set a parameter; repeatable")
+    parser.add_argument("--delay", action="append", default=[], metavar="INSTANCE=D",
+                        help="INSTANCE's outputs reach their readers D samples later (computation "
+                             "delay); repeatable")
+    parser.add_argument("--rate", action="append", default=[], metavar="INSTANCE=M",
+                        help="INSTANCE steps every M-th step with step M*T, its outputs held in "
+                             "between (multi-rate); repeatable")
 
 
 def positive_int(text: str) -> int:
@@ -141,9 +147,11 @@ def positive_int(text: str) -> int:
 
 def run_options(arguments: argparse.Namespace):
     """The RunOptions of the options add_scenario_options declared."""
-    from .plan import RunOptions, parse_override
+    from .plan import RunOptions, parse_coupling_option, parse_override
     return RunOptions(step_size=arguments.step, stop_time=arguments.stop, algorithm=arguments.algorithm,
-                      overrides=tuple(parse_override(text) for text in arguments.overrides))
+                      overrides=tuple(parse_override(text) for text in arguments.overrides),
+                      delays=tuple(parse_coupling_option("--delay", text) for text in arguments.delay),
+                      rates=tuple(parse_coupling_option("--rate", text) for text in arguments.rate))
 
 
 def _run(arguments: argparse.Namespace, extensions) -> int:

@@ -62,12 +62,25 @@ class Parameter:
 
 
 @dataclass(frozen=True)
+class CouplingOption:
+    """A --delay INSTANCE=D or --rate INSTANCE=M, the number still text; `location` names
+    where it was given (the option, or the SSD annotation's file:line)."""
+
+    component: str
+    text: str
+    location: str
+
+
+@dataclass(frozen=True)
 class StepSetting:
-    """A fixed communication step (s) read from an annotation, and the algorithm it names."""
+    """A fixed communication step (s) read from an annotation, the algorithm it names and the
+    coupling of its instances (delays and rates)."""
 
     step_size: float
     algorithm: str | None
     location: str
+    delays: tuple[CouplingOption, ...] = ()
+    rates: tuple[CouplingOption, ...] = ()
 
 
 @dataclass(frozen=True)

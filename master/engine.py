@@ -18,7 +18,7 @@ import logging
 import signal
 import threading
 import time as clock
-from collections import defaultdict
+from collections import defaultdict, deque
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -41,6 +41,7 @@ STATUS_LABELS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 FMU_LOGGER = logging.getLogger("master.fmu")
 FMU_LOGGER.addHandler(logging.NullHandler())  # run_scenario adds <out>/fmu.log
 DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+DELAYED = "~"  # the prefix of a delayed copy's name in the value vector (never a variable name)
 
 
 class FmuLog:
@@ -83,13 +84,25 @@ def shared_fmu_log() -> FmuLog:
 
 class Instance:
     """One FMU instance, with precomputed value-reference arrays for the exchange and the
-    wall time (ns) spent inside its FMI calls."""
+    wall time (ns) spent inside its FMI calls.
+
+    Coupling (plan.experiment): with rate M it takes part in every M-th base step only (inputs
+    set, doStep over M base steps, outputs read; in between its outputs are held); with delay
+    D its readers see, in the value vector's delayed slots (DELAYED), the outputs it had D
+    base steps earlier (a FIFO primed with the initial outputs)."""
 
     def __init__(self, name: str, plan: RunPlan, slot_of: dict[str, int], log: FmuLog):
         fmu = plan.fmus[name]
         self.name, self._log, self.fmu_ns = name, log, 0
         self.state = "created"  # created, instantiated, failed, fatal, terminated
         self.time = plan.experiment.start_time
+        self._rate = plan.experiment.rates.get(name, 1)
+        self._delay = plan.experiment.delays.get(name, 0)
+        self._due, self._macro_step = True, plan.experiment.step_size
+        feeding = sorted({c.connection.start for c in plan.couplings if c.connection.start_element == name})
+        self._feeding = np.array([slot_of[v] for v in feeding], dtype=np.intp)
+        self._delayed = np.array([slot_of.get(DELAYED + v, -1) for v in feeding], dtype=np.intp)
+        self._fifo: deque[np.ndarray] | None = None
         try:
             self._fmu = FMU2Slave(guid=fmu.guid, unzipDirectory=str(fmu.unzip_dir),
                                   modelIdentifier=fmu.model_identifier, instanceName=name)
@@ -98,7 +111,8 @@ class Instance:
                                             (("", str(error)),))) from error
         inputs = [c for c in plan.couplings if c.connection.end_element == name]
         self._input_vrs, self._input_values = _arrays([c.end.value_reference for c in inputs])
-        self._sources = np.array([slot_of[c.connection.start] for c in inputs], dtype=np.intp)
+        self._sources = np.array([slot_of.get(DELAYED + c.connection.start, slot_of[c.connection.start])
+                                  for c in inputs], dtype=np.intp)
         self._factors = np.array([c.connection.factor for c in inputs])
         self._offsets = np.array([c.connection.offset for c in inputs])
         self._transformed = bool(np.any(self._factors != 1.0) or np.any(self._offsets != 0.0))
@@ -149,9 +163,28 @@ class Instance:
             self._fmu.fmi2FreeInstance(self._fmu.component)
             self.fmu_ns += clock.perf_counter_ns() - started
 
+    # ------------------------------------------------------------------ coupling
+    @property
+    def is_multirate(self) -> bool:
+        """Whether it steps at another rate than the base step."""
+        return self._rate > 1
+
+    def prime(self, values: np.ndarray) -> None:
+        """After initialization: the delay line starts full of the initial outputs."""
+        if self._delay:
+            self._fifo = deque(values[self._feeding].copy() for _ in range(self._delay))
+            values[self._delayed] = values[self._feeding]
+
+    def plan_step(self, k: int, steps: int, step_size: float) -> None:
+        """Before base step k of `steps` (step_size s): whether this instance steps, and over
+        how long (M base steps, fewer at the end of the run)."""
+        self._due = k % self._rate == 0
+        if self._due:
+            self._macro_step = min(self._rate, steps - k) * step_size
+
     # ------------------------------------------------------------------ exchange (Stepper)
     def set_inputs(self, values: np.ndarray) -> None:
-        if len(self._sources):
+        if self._due and len(self._sources):
             np.take(values, self._sources, out=self._input_values)
             if self._transformed:
                 self._input_values *= self._factors
@@ -160,15 +193,22 @@ class Instance:
                        len(self._sources), self._input_pointer)
 
     def do_step(self, time: float, step_size: float) -> None:
-        self.time = time
-        self._call("fmi2DoStep", self._fmu.fmi2DoStep, self._fmu.component, time, step_size, 1)
+        """doStep from `time` over the base `step_size` (s), or over M base steps with rate M
+        (plan_step); nothing on the base steps in between."""
+        if self._due:
+            self.time = time
+            self._call("fmi2DoStep", self._fmu.fmi2DoStep, self._fmu.component, time,
+                       self._macro_step if self._rate > 1 else step_size, 1)
 
     def read(self, values: np.ndarray) -> None:
         count = self._slots.stop - self._slots.start
-        if count:
+        if count and self._due:
             self._call("fmi2GetReal", self._fmu.fmi2GetReal, self._fmu.component, self._read_vrs,
                        count, self._read_pointer)
             values[self._slots] = self._read_values
+        if self._fifo is not None:
+            self._fifo.append(values[self._feeding].copy())
+            values[self._delayed] = self._fifo.popleft()
 
     def _call(self, call: str, function: Callable, *arguments) -> None:
         started = clock.perf_counter_ns()
@@ -194,8 +234,12 @@ def _pointer(buffer: np.ndarray):
 
 
 def slots(plan: RunPlan) -> dict[str, int]:
-    """Index of each ``instance.variable`` in the value vector."""
-    return {name: index for index, name in enumerate(plan.variables)}
+    """Index of each ``instance.variable`` in the value vector, then of the delayed copies
+    (DELAYED + name) of the outputs that delayed instances feed to connections."""
+    slot_of = {name: index for index, name in enumerate(plan.variables)}
+    delayed = sorted({c.connection.start for c in plan.couplings if c.connection.start_element in plan.experiment.delays})
+    slot_of.update({DELAYED + name: len(slot_of) + i for i, name in enumerate(delayed)})
+    return slot_of
 
 
 def _observed(variables: Sequence[str], observers: Sequence[Observer]) -> set[str] | None:
@@ -291,11 +335,14 @@ def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], va
     reason = _notify(observers, experiment.start_time, values)
     loop_started, fmu_ns_before = clock.perf_counter(), sum(i.fmu_ns for i in instances)
     try:
+        coupled = [i for i in instances if i.is_multirate]
         for k in range(experiment.steps):
             if received:
                 return INTERRUPTED, _interrupted_message(received[0], progress.time)
             if reason:
                 return STOPPED_BY_OBSERVER, reason
+            for instance in coupled:
+                instance.plan_step(k, experiment.steps, experiment.step_size)
             algorithm.step(instances, experiment.time(k), experiment.step_size, values)
             progress.time, progress.steps = experiment.time(k + 1), k + 1
             reason = _notify(observers, progress.time, values)
@@ -327,6 +374,8 @@ def _initialize(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], 
         instance.exit_initialization()
     for instance in instances:
         instance.read(values)
+    for instance in instances:
+        instance.prime(values)
 
 
 def _notify(observers: Sequence[Observer], time: float, values: np.ndarray) -> str | None:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .algorithms import ALGORITHMS, AlgebraicLoopError, Edge, algorithm_named
-from .description import Connection, Parameter, SystemDescription
+from .description import Connection, CouplingOption, Parameter, SystemDescription
 from .errors import Problem, SspError
 from .fmus import FmuInterface, Variable, load_fmu
 from .ssp import open_scenario, parse_value, read_system, read_system_leniently
@@ -41,14 +41,25 @@ def parse_override(text: str) -> Override:
     return Override(component=component, name=name, text=value)
 
 
+def parse_coupling_option(option: str, text: str) -> CouplingOption:
+    """``INSTANCE=N`` of `option` (--delay, --rate) as a CouplingOption; SspError otherwise."""
+    component, equals, number = text.partition("=")
+    if not (equals and component and number):
+        raise SspError([Problem(f"{option} {text}", "expected INSTANCE=N")])
+    return CouplingOption(component=component, text=number, location=f"{option} {text}")
+
+
 @dataclass(frozen=True)
 class RunOptions:
-    """Command-line choices; None means: take it from the SSP."""
+    """Command-line choices; None or empty means: take it from the SSP. `delays` and `rates`
+    win over the SSP's for the instances they name."""
 
     step_size: float | None = None
     stop_time: float | None = None
     algorithm: str | None = None
     overrides: tuple[Override, ...] = ()
+    delays: tuple[CouplingOption, ...] = ()
+    rates: tuple[CouplingOption, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -63,13 +74,18 @@ class Coupling:
 
 @dataclass(frozen=True)
 class Experiment:
-    """The resolved time grid (s): t_k = start_time + k * step_size, k = 0 .. steps."""
+    """The resolved time grid (s): t_k = start_time + k * step_size, k = 0 .. steps, and the
+    coupling: `delays` {instance: D}, the samples by which its outputs reach their readers
+    later than the algorithm passes them on; `rates` {instance: M}, it steps every M-th base
+    step with step M * step_size (its outputs held in between). Instances not named: 0 and 1."""
 
     start_time: float
     stop_time: float
     step_size: float
     steps: int
     algorithm: str
+    delays: dict[str, int] = field(default_factory=dict)
+    rates: dict[str, int] = field(default_factory=dict)
 
     def time(self, k: int) -> float:
         """Communication point t_k (s), from the integer counter k."""
@@ -122,6 +138,8 @@ def prepare(scenario: Path, workdir: Path, options: RunOptions) -> RunPlan:
     couplings = _couplings(description, fmus, problems)
     parameters = _parameters(description, fmus, options.overrides, problems)
     experiment = _experiment(description, options, problems)
+    experiment = replace(experiment, delays=_coupling_numbers(description, "delay", options.delays, 0, problems),
+                         rates=_coupling_numbers(description, "rate", options.rates, 1, problems))
     order = _order(description, fmus, couplings, experiment, problems)
     if problems:
         raise SspError(problems)
@@ -280,6 +298,28 @@ def _experiment(description: SystemDescription, options: RunOptions,
         return Experiment(start, start, 1.0, 0, algorithm)
     return Experiment(start_time=start, stop_time=stop, step_size=step,
                       steps=step_count(start, stop, step), algorithm=algorithm)
+
+
+def _coupling_numbers(description: SystemDescription, kind: str, given: tuple[CouplingOption, ...],
+                      smallest: int, problems: list[Problem]) -> dict[str, int]:
+    """{instance: N} of the SSD annotation's `kind` (delay or rate), then the options', which
+    win; each N an integer >= `smallest` naming a component of the system."""
+    step_setting = description.step
+    annotated = getattr(step_setting, f"{kind}s") if step_setting is not None else ()
+    numbers = {}
+    for option in (*annotated, *given):
+        if description.component(option.component) is None:
+            problems.append(Problem(option.location, f"{option.component!r}: unknown component"))
+            continue
+        try:
+            number = int(option.text)
+        except ValueError:
+            number = None
+        if number is None or number < smallest:
+            problems.append(Problem(option.location, f"{kind} {option.text!r} must be an integer >= {smallest}"))
+            continue
+        numbers[option.component] = number
+    return {name: number for name, number in numbers.items() if number != smallest}
 
 
 def step_count(start: float, stop: float, step: float) -> int:

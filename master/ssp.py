@@ -8,7 +8,8 @@ Accepted subset (anything else is reported, never ignored):
   (no prefix, no ssm:ParameterMapping), values of type Real, Integer, Boolean, String;
 * ssd:DefaultExperiment startTime/stopTime, and the fixed step in an annotation (on the
   root or on DefaultExperiment) of type ``org.fsr-cosim.master`` (element
-  ``master:FixedStep`` with ``stepSize`` and optional ``algorithm``, namespace MASTER_NS)
+  ``master:FixedStep`` with ``stepSize`` and optional ``algorithm``, namespace MASTER_NS, with
+  optional ``master:Coupling component="NAME" delay="D" rate="M"`` children)
   or ``com.opensimulationplatform`` (``osp:FixedStepAlgorithm`` with ``baseStepSize``).
 Every file of the scenario must be SystemStructure.ssd or be referenced by it.
 """
@@ -21,8 +22,8 @@ from pathlib import Path, PurePosixPath
 from lxml import etree
 
 from .archive import unpack_archive
-from .description import (Component, Connection, Connector, Parameter, ParameterValue,
-                          StepSetting, SystemDescription)
+from .description import (Component, Connection, Connector, CouplingOption, Parameter,
+                          ParameterValue, StepSetting, SystemDescription)
 from .errors import Problem, SspError
 from .xmlio import read_xml, schema_problems, tag, where
 
@@ -286,7 +287,23 @@ class _SsdReader:
         algorithm = element.get("algorithm")
         if algorithm is not None and algorithm not in ALGORITHM_NAMES:
             self.problem(element, f"algorithm {algorithm!r} is not one of {', '.join(ALGORITHM_NAMES)}")
-        return StepSetting(step_size=step, algorithm=algorithm, location=where(SSD_NAME, element))
+        delays, rates = self.couplings([e for e in element if e.tag == f"{{{MASTER_NS}}}Coupling"])
+        return StepSetting(step_size=step, algorithm=algorithm, location=where(SSD_NAME, element),
+                           delays=delays, rates=rates)
+
+    def couplings(self, elements: list[etree._Element]) -> tuple[tuple[CouplingOption, ...], ...]:
+        """(delays, rates) of the master:Coupling elements: their delay and rate attributes
+        (checked by the plan against the system, like the command line's)."""
+        found = {"delay": [], "rate": []}
+        for element in elements:
+            component = element.get("component")
+            if component is None:
+                self.problem(element, "master:Coupling has no component attribute")
+                continue
+            for kind, options in found.items():
+                if element.get(kind) is not None:
+                    options.append(CouplingOption(component, element.get(kind), where(SSD_NAME, element)))
+        return tuple(found["delay"]), tuple(found["rate"])
 
 
 def parse_value(value_type: str, text: str) -> ParameterValue:

@@ -69,6 +69,7 @@ class Scenario:
     step: float | None = 0.1
     annotation: str = "master"  # "master", "osp" or "none"
     algorithm: str | None = None
+    coupling: dict[str, dict[str, int]] = field(default_factory=dict)  # instance -> {delay, rate}
 
     def add(self, instance: str, fmu: str, **parameters) -> "Scenario":
         self.components[instance] = fmu
@@ -122,8 +123,12 @@ class Scenario:
                     f'<osp:FixedStepAlgorithm baseStepSize="{self.step}"/></osp:Algorithm>'
                     "</ssc:Annotation></ssd:Annotations>")
         algorithm = f' algorithm="{self.algorithm}"' if self.algorithm else ""
+        couplings = "".join(f'<master:Coupling component="{name}"'
+                            + "".join(f' {kind}="{number}"' for kind, number in numbers.items()) + "/>"
+                            for name, numbers in self.coupling.items())
         return ('<ssd:Annotations><ssc:Annotation type="org.fsr-cosim.master">'
-                f'<master:FixedStep stepSize="{self.step}"{algorithm}/></ssc:Annotation></ssd:Annotations>')
+                f'<master:FixedStep stepSize="{self.step}"{algorithm}>{couplings}</master:FixedStep>'
+                "</ssc:Annotation></ssd:Annotations>")
 
     def write(self, folder: Path, fmu_dir: Path, ssd: str | None = None) -> Path:
         """The unpacked scenario in `folder` (SSD, .ssv files, the FMUs it uses)."""

@@ -1,13 +1,16 @@
 """The engine on test FMUs of known behaviour: time grid, algorithms, transformations,
-parameters, status paths, observer stops."""
+parameters, status paths, observer stops, delay and rate."""
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 from fmpy.fmi1 import FMICallException
 
 import master.engine
+import master.plan
+from master.description import CouplingOption
 from master.errors import SspError
 from master.observers import Observer
 from master.plan import Override, RunOptions, prepare
@@ -237,3 +240,64 @@ def test_every_nth_row_and_the_last_one_are_written(kit, chain, fmu_dir, tmp_pat
     header, rows = kit.read_results(tmp_path / "out" / "results.csv")
     assert kit.column(header, rows, "time") == pytest.approx([0.0, 0.3, 0.6, 0.9, 1.0])
     assert kit.column(header, rows, "clock.t")[-1] == pytest.approx(0.9)  # the row at t = 1 s itself
+
+
+# ---------------------------------------------------------------------- delay and rate
+@pytest.mark.parametrize("delay", [1, 3])
+def test_a_delay_of_d_samples_reaches_the_readers_exactly_d_samples_later(kit, chain, fmu_dir, tmp_path, delay):
+    """clock -> gain in Gauss-Seidel: without delay gain.u(t_k) = t_k; with --delay clock=D
+    the gain is given t_k-D (the clock's initial output, t0 = 0, for the first D steps),
+    while the clock's own column is unchanged."""
+    outcome, r = _run(kit, chain, fmu_dir, tmp_path, delays=(CouplingOption("clock", str(delay), "--delay"),))
+    assert outcome.status == "completed"
+    clock_t = [k * 0.1 for k in range(10)]  # what the clock output after doStep(t_k)
+    assert r["clock.t"][1:] == clock_t
+    assert r["gain.u"][1:] == [0.0] * delay + clock_t[:10 - delay]
+    assert r["gain.y"][1:] == [2 * u for u in r["gain.u"][1:]]
+
+
+def test_jacobi_is_one_sample_of_delay_on_every_connection(kit, chain, fmu_dir, tmp_path):
+    _, jacobi = _run(kit, chain, fmu_dir, tmp_path / "jacobi", algorithm="jacobi")
+    delays = tuple(CouplingOption(name, "1", "--delay") for name in ("clock", "gain", "integrator"))
+    _, delayed = _run(kit, chain, fmu_dir, tmp_path / "delayed", algorithm="gauss-seidel", delays=delays)
+    assert delayed == jacobi
+    assert jacobi["gain.u"][2:] == jacobi["clock.t"][1:-1]  # the delay is real
+
+
+def test_a_rate_of_m_steps_every_mth_step_over_m_steps_and_holds_its_outputs(kit, chain, fmu_dir, tmp_path):
+    """The integrator at M = 3 over 10 steps of 0.1 s: doStep at t = 0, 0.3, 0.6, 0.9 over
+    0.3, 0.3, 0.3 and the last 0.1 s; its input sampled at those times; x held in between."""
+    outcome, r = _run(kit, chain, fmu_dir, tmp_path, rates=(CouplingOption("integrator", "3", "--rate"),))
+    assert outcome.status == "completed" and outcome.steps == 10
+    steps_at = [0, 3, 6, 9]
+    sizes = [0.3, 0.3, 0.3, 0.1]
+    x = 0.0
+    for k in range(10):
+        if k in steps_at:
+            x += sizes[steps_at.index(k)] * r["gain.y"][k + 1]  # u set at t_k: the gain's output of step k
+        assert r["integrator.x"][k + 1] == pytest.approx(x, rel=1e-15, abs=1e-15), k
+    hs = r["integrator.h"]
+    assert [hs[k + 1] for k in steps_at] == pytest.approx(sizes, rel=1e-15)
+    assert all(hs[k + 1] == hs[k] for k in range(10) if k not in steps_at)  # held
+    assert r["gain.y"][1:] == [2 * k * 0.1 for k in range(10)]  # the others at the base rate
+
+
+def test_delay_and_rate_from_the_ssd_annotation_and_the_options_win(kit, chain, fmu_dir, tmp_path):
+    chain.coupling = {"clock": {"delay": 2}, "integrator": {"rate": 3}}
+    folder = chain.write(tmp_path / "s", fmu_dir)
+    plan = master.plan.prepare(folder, tmp_path / "w", RunOptions())
+    assert plan.experiment.delays == {"clock": 2} and plan.experiment.rates == {"integrator": 3}
+    plan = master.plan.prepare(folder, tmp_path / "w2", RunOptions(delays=(CouplingOption("clock", "0", "--delay"),)))
+    assert plan.experiment.delays == {} and plan.experiment.rates == {"integrator": 3}
+
+
+@pytest.mark.parametrize("option, text, message", [
+    ("delays", ("nobody", "1"), "'nobody': unknown component"),
+    ("delays", ("clock", "-1"), "delay '-1' must be an integer >= 0"),
+    ("rates", ("clock", "0"), "rate '0' must be an integer >= 1"),
+    ("rates", ("clock", "1.5"), "rate '1.5' must be an integer >= 1")])
+def test_a_bad_delay_or_rate_is_refused_with_where_it_was_given(kit, chain, fmu_dir, tmp_path, option, text, message):
+    folder = chain.write(tmp_path / "s", fmu_dir)
+    with pytest.raises(SspError, match=re.escape(f"--x {text[0]}={text[1]}: {message}")):
+        master.plan.prepare(folder, tmp_path / "w",
+                            RunOptions(**{option: (CouplingOption(text[0], text[1], f"--x {text[0]}={text[1]}"),)}))
