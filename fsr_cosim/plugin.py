@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from master.cli import EXIT_OK, positive_int
+from master.cli import EXIT_OK, add_scenario_options, positive_int
 from master.extensions import Extension
 from master.observers import Observer
 from master.plan import RunPlan
@@ -28,6 +28,7 @@ def add_commands(commands: argparse._SubParsersAction, common: argparse.Argument
     _add_build(commands, common)
     _add_report(commands, common)
     _add_map(commands, common)
+    _add_sweep(commands, common)
     _add_findings(commands, common)
 
 
@@ -116,6 +117,50 @@ def _map(arguments: argparse.Namespace) -> int:
               f"T={bracket.smallest_failing!r} s ({bracket.failing_outcome}); {len(bracket.probes)} runs"
               + (f"; NOT MONOTONIC: docks at {[p.period for p in bracket.violations]}" if bracket.violations else ""))
     print(f"-> {out / MAP_CSV}")
+    return EXIT_OK
+
+
+def _add_sweep(commands, common) -> None:
+    parser = commands.add_parser(
+        "sweep", parents=[common], help="a grid of runs, or a bisection for where docking stops, on Dask",
+        description="Run the scenario for every combination of the --vary values (each a bisection on "
+                    "--bisect's key when given) on Dask and write sweep.csv, sweep.json and sweep.png. "
+                    "A KEY is INSTANCE.PARAM, step, stop, algorithm, delay:INSTANCE or rate:INSTANCE; "
+                    "the other options apply to every run.")
+    add_scenario_options(parser)
+    parser.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                        help="values of one key; repeatable (the grid is their product)")
+    parser.add_argument("--bisect", metavar="KEY=DOCKING:FAILING",
+                        help="bisect KEY (log scale) from a value that docks to one that fails")
+    parser.add_argument("--tolerance", type=float, default=0.05,
+                        help="relative width at which bisection stops (default 0.05)")
+    parser.add_argument("--grid", type=int, default=2, metavar="N",
+                        help="log-spaced probes on the bisection's range first (default 2: its ends)")
+    parser.add_argument("--workers", type=positive_int, help="local worker processes (default: cores)")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a running Dask scheduler")
+    parser.add_argument("--out", type=Path, help="output folder (default results/sweep_<scenario>)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_sweep)
+
+
+def _sweep(arguments: argparse.Namespace) -> int:
+    from .runs import RunRequest
+    from .sweep import SWEEP_CSV, parse_bisect, parse_vary, sweep
+    vary = [parse_vary(text) for text in arguments.vary]
+    bisect = parse_bisect(arguments.bisect, arguments.tolerance, arguments.grid) if arguments.bisect else None
+    base = RunRequest(arguments.scenario.resolve(), step=arguments.step, stop=arguments.stop,
+                      algorithm=arguments.algorithm, sets=tuple(arguments.overrides),
+                      delays=tuple(arguments.delay), rates=tuple(arguments.rate))
+    out = arguments.out or Path("results") / f"sweep_{arguments.scenario.stem}"
+    lines = sweep(base, vary, bisect, out, arguments.workers, arguments.scheduler, progress=not arguments.quiet)
+    for line in lines:
+        bracket = line.search.bracket()
+        if bracket is None:
+            print(f"{line.name}: {line.runs[0]['outcome']}")
+        else:
+            print(f"{line.name}: docks at {bisect.key}={bracket['docking_edge']!r}, fails at "
+                  f"{bisect.key}={bracket['failing_edge']!r} ({bracket['failing_run']}); {len(line.runs)} runs")
+    print(f"-> {out / SWEEP_CSV}")
     return EXIT_OK
 
 

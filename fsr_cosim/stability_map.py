@@ -9,28 +9,24 @@ them). Each run loads its FMUs in the worker's own process (pythonfmu FMUs canno
 unloaded; nothing FMU-related crosses a process boundary).
 
 Output folder: stability_map.json, stability_map.csv, stability_map.png and runs/<variant>/
-T_<T>/ with each run's summary.json and probe.json (the verdict); the runs write no CSV (the
-engine records only what the metrics read).
+step_<T>/ with each run's summary.json and probe.json (the verdict); the runs write no CSV
+(the engine records only what the metrics read).
 """
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
-import os
-import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from master.errors import MasterError
 from master.plotting import DPI, new_figure
 
-from .runs import RunRequest, run_here
-from .stability import Bisection, Bracket, StabilityError, Variant, describe, tracking_of_metrics
+from .runs import RunRequest
+from .stability import Bracket, Variant
+from .sweep import BisectSpec, Line, dask_client, run_lines
 
 MAP_JSON, MAP_CSV, MAP_PNG = "stability_map.json", "stability_map.csv", "stability_map.png"
-SINGLE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
 CSV_FIELDS = ("variant", "description", "overrides", "algorithm", "largest_docking_T_s",
               "smallest_failing_T_s", "failing_run", "runs", "violations")
 
@@ -46,41 +42,6 @@ class MapSettings:
     tolerance: float
     grid_points: int
     stop_time: float | None
-
-
-@dataclass(frozen=True)
-class ProbeRequest:
-    """One run: `scenario` path, period T (s), stop time (s; None: the scenario's) and the
-    variant's choices."""
-
-    scenario: str
-    period: float
-    stop_time: float | None
-    overrides: tuple[str, ...]
-    algorithm: str | None
-
-
-@dataclass(frozen=True)
-class ProbeResult:
-    """What a run did: whether it docked, a one-line outcome and its summary (the document
-    of summary.json; None when the scenario could not be run as asked, `error` then says why)."""
-
-    docks: bool
-    outcome: str
-    summary: dict | None
-    error: str | None = None
-
-
-def run_probe(request: ProbeRequest) -> ProbeResult:
-    """Run the scenario at T with the variant's choices in this (worker) process, recording
-    only what the metrics read, and judge docking. Bad input is returned, not judged."""
-    try:
-        summary = run_here(RunRequest(Path(request.scenario), step=request.period, stop=request.stop_time,
-                                      algorithm=request.algorithm, sets=request.overrides))
-    except MasterError as error:
-        return ProbeResult(False, "bad input", None, str(error))
-    tracking = tracking_of_metrics(summary["metrics"].get("tracking", {}))
-    return ProbeResult(tracking.docked, describe(summary["status"], summary["time"], tracking), summary)
 
 
 @dataclass(frozen=True)
@@ -105,72 +66,20 @@ class VariantMap:
 def make_map(scenario: Path, variants: Sequence[Variant], settings: MapSettings, out: Path,
              workers: int | None = None, scheduler: str | None = None,
              progress: bool = True) -> list[VariantMap]:
-    """The map of `scenario` for `variants`, written into `out` (see the module docstring).
-    On a LocalCluster of `workers` processes (default: the machine's cores) unless
-    `scheduler` (tcp://HOST:PORT) is given."""
-    searches = {v.name: Bisection(settings.t_min, settings.t_max, settings.tolerance, settings.grid_points)
-                for v in variants}
+    """The map of `scenario` for `variants`, written into `out` (see the module docstring):
+    a sweep (fsr_cosim.sweep) with a line per variant, each a bisection on the step. On a
+    LocalCluster of `workers` processes (default: the machine's cores) unless `scheduler`
+    (tcp://HOST:PORT) is given."""
+    bisect = BisectSpec("step", settings.t_min, settings.t_max, settings.tolerance, settings.grid_points)
+    lines = [Line(variant.name, {}, RunRequest(scenario.resolve(), stop=settings.stop_time,
+                                               algorithm=variant.algorithm, sets=variant.overrides),
+                  bisect.search()) for variant in variants]
     out.mkdir(parents=True, exist_ok=True)
-    with _client(workers, scheduler) as client:
-        _search(client, scenario.resolve(), variants, searches, settings.stop_time, out, progress)
-    lines = [VariantMap(v, searches[v.name].result()) for v in variants]
-    write_map(lines, scenario, settings, out)
-    return lines
-
-
-@contextlib.contextmanager
-def _client(workers: int | None, scheduler: str | None):
-    from distributed import Client, LocalCluster
-    if scheduler:
-        with Client(scheduler, set_as_default=False) as client:
-            yield client
-        return
-    with LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", env=SINGLE_THREAD_ENV) as cluster, \
-            Client(cluster, set_as_default=False) as client:
-        yield client
-
-
-def _search(client, scenario: Path, variants: Sequence[Variant], searches: dict[str, Bisection],
-            stop_time: float | None, out: Path, progress: bool) -> None:
-    from distributed import as_completed
-    from tqdm import tqdm
-    by_name = {v.name: v for v in variants}
-    pending = as_completed(loop=client.loop)
-    running = {}
-
-    def submit(variant: Variant) -> None:
-        for period in searches[variant.name].take():
-            request = ProbeRequest(str(scenario), period, stop_time, variant.overrides, variant.algorithm)
-            future = client.submit(run_probe, request, pure=False, key=f"probe-{variant.name}-{period!r}")
-            running[future.key] = (variant.name, period)
-            pending.add(future)
-
-    for variant in variants:
-        submit(variant)
-    total = sum(search.expected_runs() for search in searches.values())
-    with tqdm(total=total, unit="run", desc="stability map", disable=not progress, file=sys.stderr) as bar:
-        for future in pending:
-            name, period = running.pop(future.key)
-            result: ProbeResult = future.result()
-            if result.error is not None:
-                raise StabilityError(f"variant {name} at T={period!r} s: {result.error}")
-            _write_run(out / "runs" / name / f"T_{period!r}", result)
-            searches[name].record(period, result.docks, result.outcome)
-            bar.update()
-            bar.set_postfix_str(f"{name} T={period:.4g} s: {result.outcome}", refresh=False)
-            if not searches[name].done:
-                submit(by_name[name])
-            if bar.n >= bar.total and pending.count():
-                bar.total = bar.n + pending.count()
-
-
-def _write_run(folder: Path, result: ProbeResult) -> None:
-    folder.mkdir(parents=True, exist_ok=True)
-    verdict = {"docks": result.docks, "outcome": result.outcome}
-    (folder / "probe.json").write_text(json.dumps(verdict, indent=2) + "\n", encoding="utf-8")
-    if result.summary is not None:
-        (folder / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n", encoding="utf-8")
+    with dask_client(workers, scheduler) as client:
+        run_lines(client, lines, bisect.key, out, "stability map", progress)
+    maps = [VariantMap(variant, line.search.bisection.result()) for variant, line in zip(variants, lines)]
+    write_map(maps, scenario, settings, out)
+    return maps
 
 
 def write_map(lines: Sequence[VariantMap], scenario: Path, settings: MapSettings, out: Path) -> None:

@@ -42,18 +42,29 @@ def decay_docks():
 
 
 def _decay_docks(period: float, rate: float, stop: float) -> bool:
-    """Whether the decay scenario docks at T = `period` (s): the first row j with
-    |1 - rate*T|^j < 1e-3 exists within the run (j <= n, n = ceil(stop/T) steps) and has
-    t_j = j*T <= 1 s; later rows stay below since |1 - rate*T| < 1 there."""
+    """Whether the decay scenario docks at T = `period` (s). MsDecay is sampled (it declares
+    feedthrough), so, as for every sampled FMU (docs/metrics.md), the value it computes in the
+    step from t_j, (1 - rate*T)^(j+1), is its sample at t_j. It docks when the first j with
+    |1 - rate*T|^(j+1) < 1e-3 exists within the run (j + 1 <= n, n = ceil(stop/T) steps) and
+    has t_j = j*T <= 1 s; later samples stay below since |1 - rate*T| < 1 there."""
     ratio = abs(1.0 - rate * period)
     if ratio >= 1.0:
         return False
     steps = math.ceil(stop / period - 1e-9)
-    first = next((j for j in range(steps + 1) if ratio ** j < 1e-3), None)
-    return first is not None and first * period <= 1.0
+    first = next((j for j in range(steps) if ratio ** (j + 1) < 1e-3), None)
+    return first is not None and first * period <= 1.0 + 1e-9 * period
 
 
 @pytest.fixture(scope="session")
 def docking_case2(archives) -> Path:
     """docking_case2.ssp packed with the FMUs built for the test session."""
     return archives["docking_case2"]
+
+
+@pytest.fixture(scope="session")
+def scheduler_address():
+    """A Dask scheduler with one worker process on loopback, as a user's cluster would be."""
+    from distributed import LocalCluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=":0") as cluster:
+        yield cluster.scheduler_address

@@ -50,18 +50,9 @@ def test_local_cluster_map_of_two_variants(decay_scenario, decay_docks, tmp_path
     assert len(runs) == len(by_name["fast"]["probes"])
     for folder in runs:
         summary = json.loads((folder / "summary.json").read_text())
-        assert summary["step_size"] == float(folder.name.removeprefix("T_"))
+        assert summary["step_size"] == float(folder.name.removeprefix("step_"))
         assert summary["stop_time"] == STOP
         assert not (folder / "results.csv").exists()
-
-
-@pytest.fixture(scope="module")
-def scheduler_address():
-    """A Dask scheduler with one worker process on loopback, as a user's cluster would be."""
-    from distributed import LocalCluster
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=":0") as cluster:
-        yield cluster.scheduler_address
 
 
 def test_cli_map_on_a_running_scheduler(decay_scenario, decay_docks, scheduler_address, tmp_path, capsys):
