@@ -64,7 +64,11 @@ class RunOptions:
 
 @dataclass(frozen=True)
 class Coupling:
-    """A validated connection: the value references of both ends."""
+    """A validated connection: the value references of both ends; `sampled` when the start
+    output is computed from inputs of the same step (it declares a dependency on an input of
+    its FMU), so that its readers must step after it. Every other output, an FMU's without
+    inputs included, is the value at the FMU's own time (FMI 2.0: after doStep(t_k, T), at
+    t_k+1), read before the FMU steps again."""
 
     connection: Connection
     start: Variable
@@ -200,7 +204,7 @@ def _couplings(description: SystemDescription, fmus: dict[str, FmuInterface],
             continue
         source = fmus[connection.start_element]
         couplings.append(Coupling(connection=connection, start=start, end=end,
-                                  sampled=start.feedthrough or not source.has_inputs))
+                                  sampled=start.feedthrough and source.has_inputs))
     return tuple(couplings)
 
 

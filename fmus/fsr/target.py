@@ -109,10 +109,11 @@ class PiecewiseAcceleration:
 
 def measure(trajectory, t: float, noise_std: float = 0.0, seed: int = 0):
     """(y_t, y_t', y_t'') at time t [s], the pose with measurement noise of standard deviation
-    noise_std [m, m, rad] drawn from a generator keyed by (seed, t) (repeatable)."""
+    noise_std [m, m, rad] drawn from a generator keyed by (seed, t in whole nanoseconds):
+    repeatable, and the same for the times t0 + k T and t_k-1 + T that differ by rounding."""
     yt, ytd, ytdd = trajectory(t)
     if noise_std > 0.0:
-        key = int(np.float64(t).view(np.uint64))
+        key = round(t * 1e9) % (1 << 64)
         yt = yt + noise_std * np.random.default_rng([seed, key]).standard_normal(3)
     return yt, ytd, ytdd
 

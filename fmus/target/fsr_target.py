@@ -1,8 +1,9 @@
 """The target FMU: the target's motion as measured on line, by `fsr.target`.
 
-A sampled source: doStep(t_k, T) evaluates the trajectory at t_k (the time the master gives,
-never accumulated) and holds yt(t_k), ytd(t_k), ytdd(t_k) over [t_k, t_k+1); after
-exitInitializationMode the outputs already hold the values at the start time t0.
+A source that is true to its time, like the plant: its outputs at a communication point are
+the target's values there. After exitInitializationMode they are yt(t0), ytd(t0), ytdd(t0);
+after doStep(t_k, T), the values at t_k + T (the time the master gives plus the step: never
+accumulated by the FMU), so a reader that samples at t_k sees yt(t_k).
 
 Trajectory (parameter kind):
   0  Eq. (66) (default);
@@ -82,4 +83,4 @@ class Target(ArraySlave):
                                                         self.seed)
 
     def step(self, current_time, step_size):
-        self._publish(current_time)
+        self._publish(current_time + step_size)

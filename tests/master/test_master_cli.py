@@ -59,7 +59,7 @@ def test_validate_and_info(archive, tmp_path):
     done = master_command("validate", str(archive), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "valid; 3 components, 2 connections, 10 steps of 0.1 s with gauss-seidel in the order " \
-           "clock -> gain -> integrator" in done.stdout
+           "gain -> clock -> integrator" in done.stdout
     done = master_command("info", str(archive), cwd=tmp_path)
     assert done.returncode == 0
     for text in ("gain: resources/MtGain.fmu", "clock.t -> gain.u", "gain.k = 2.0",

@@ -24,23 +24,25 @@ def _run(kit, scenario, fmu_dir, tmp_path, **options):
 
 
 def test_gauss_seidel_passes_sampled_outputs_on_without_delay(kit, chain, fmu_dir, tmp_path):
+    """The clock is a source of its own time (read at t_k before it steps), the gain sampled
+    (its y reaches the integrator in the same step)."""
     outcome, r = _run(kit, chain, fmu_dir, tmp_path)
     assert outcome.status == "completed" and outcome.steps == 10
     assert r["time"] == [k * 0.1 for k in range(11)]
-    assert r["clock.t"][1:] == r["time"][:-1]  # after doStep(t_k): the t_k it was given
-    assert r["gain.u"] == r["clock.t"]  # same row: no delay
-    assert r["gain.y"] == [2 * t for t in r["clock.t"]]
-    assert r["integrator.u"] == r["gain.y"]
+    assert r["clock.t"][1:] == [0.1 * k + 0.1 for k in range(10)]  # after doStep(t_k): t_k + T
+    assert r["gain.u"][1:] == r["clock.t"][:-1] and r["gain.u"][0] == 0.0  # the time t_k of the step
+    assert r["gain.y"] == [2 * t for t in r["gain.u"]]
+    assert r["integrator.u"] == r["gain.y"]  # same row: no delay
     for k in range(10):  # x(t_k+1) = x(t_k) + T * u(t_k), u being the command of the same step
         assert r["integrator.x"][k + 1] == r["integrator.x"][k] + 0.1 * r["integrator.u"][k + 1]
 
 
-def test_jacobi_delays_every_connection_by_exactly_one_sample(kit, chain, fmu_dir, tmp_path):
+def test_jacobi_delays_every_sampled_connection_by_exactly_one_sample(kit, chain, fmu_dir, tmp_path):
     outcome, r = _run(kit, chain, fmu_dir, tmp_path, algorithm="jacobi")
     assert outcome.status == "completed"
-    assert r["gain.u"][1:] == r["clock.t"][:-1]
+    assert r["gain.u"][1:] == r["clock.t"][:-1]  # a source's time: as in Gauss-Seidel
     assert r["gain.y"][1:] == [2 * u for u in r["gain.u"][1:]]
-    assert r["integrator.u"][1:] == r["gain.y"][:-1]
+    assert r["integrator.u"][1:] == r["gain.y"][:-1]  # the sampled output: one sample late
     assert r["gain.u"][0] == r["clock.t"][0]  # the initial exchange
 
 
@@ -76,7 +78,7 @@ def test_linear_transformation_is_applied(kit, fmu_dir, tmp_path):
     scenario = kit.Scenario().add("clock", "MtClock").add("gain", "MtGain").connect(
         "clock.t", "gain.u", factor=3.0, offset=-0.5)
     _, r = _run(kit, scenario, fmu_dir, tmp_path)
-    assert r["gain.u"] == [3.0 * t - 0.5 for t in r["clock.t"]]
+    assert r["gain.u"][1:] == [3.0 * t - 0.5 for t in r["clock.t"][:-1]]
 
 
 def test_parameters_from_inline_set_ssv_file_and_set_option(kit, fmu_dir, tmp_path):
@@ -105,7 +107,7 @@ def test_time_grid_is_t0_plus_k_step_with_no_drift(kit, fmu_dir, tmp_path):
     assert outcome.status == "completed" and outcome.steps == steps
     assert r["clock.grid_errors"][-1] == 0.0 and r["clock.steps"][-1] == steps
     assert r["time"] == [0.1 + k * every * 1e-3 for k in range(steps // every + 1)]
-    assert r["clock.t"][-1] == 0.1 + (steps - 1) * 1e-3
+    assert r["clock.t"][-1] == 0.1 + (steps - 1) * 1e-3 + 1e-3  # the last t_k it was given, + T
     accumulated = 0.1
     for _ in range(steps):
         accumulated += 1e-3
@@ -239,29 +241,30 @@ def test_every_nth_row_and_the_last_one_are_written(kit, chain, fmu_dir, tmp_pat
     kit.simulate(chain.write(tmp_path / "s", fmu_dir), tmp_path / "out", every=3)
     header, rows = kit.read_results(tmp_path / "out" / "results.csv")
     assert kit.column(header, rows, "time") == pytest.approx([0.0, 0.3, 0.6, 0.9, 1.0])
-    assert kit.column(header, rows, "clock.t")[-1] == pytest.approx(0.9)  # the row at t = 1 s itself
+    assert kit.column(header, rows, "clock.t")[-1] == pytest.approx(1.0)  # the row at t = 1 s itself
 
 
 # ---------------------------------------------------------------------- delay and rate
 @pytest.mark.parametrize("delay", [1, 3])
 def test_a_delay_of_d_samples_reaches_the_readers_exactly_d_samples_later(kit, chain, fmu_dir, tmp_path, delay):
-    """clock -> gain in Gauss-Seidel: without delay gain.u(t_k) = t_k; with --delay clock=D
-    the gain is given t_k-D (the clock's initial output, t0 = 0, for the first D steps),
-    while the clock's own column is unchanged."""
+    """clock -> gain in Gauss-Seidel: without delay the gain is given t_k in the step from
+    t_k; with --delay clock=D it is given t_k-D (the clock's initial output, t0 = 0, for the
+    first D steps), while the clock's own column is unchanged."""
     outcome, r = _run(kit, chain, fmu_dir, tmp_path, delays=(CouplingOption("clock", str(delay), "--delay"),))
     assert outcome.status == "completed"
-    clock_t = [k * 0.1 for k in range(10)]  # what the clock output after doStep(t_k)
-    assert r["clock.t"][1:] == clock_t
-    assert r["gain.u"][1:] == [0.0] * delay + clock_t[:10 - delay]
+    assert r["clock.t"] == pytest.approx([k * 0.1 for k in range(11)], rel=1e-15)  # the clock adds T itself
+    assert r["gain.u"][1:] == [r["clock.t"][max(k - delay, 0)] for k in range(10)]
     assert r["gain.y"][1:] == [2 * u for u in r["gain.u"][1:]]
 
 
-def test_jacobi_is_one_sample_of_delay_on_every_connection(kit, chain, fmu_dir, tmp_path):
+def test_jacobi_is_one_sample_of_delay_on_every_sampled_connection(kit, chain, fmu_dir, tmp_path):
+    """Jacobi equals Gauss-Seidel with a delay of one sample on the FMU whose outputs are
+    sampled (the gain); the clock's and the integrator's are their state at t_k either way."""
     _, jacobi = _run(kit, chain, fmu_dir, tmp_path / "jacobi", algorithm="jacobi")
-    delays = tuple(CouplingOption(name, "1", "--delay") for name in ("clock", "gain", "integrator"))
-    _, delayed = _run(kit, chain, fmu_dir, tmp_path / "delayed", algorithm="gauss-seidel", delays=delays)
-    assert delayed == jacobi
-    assert jacobi["gain.u"][2:] == jacobi["clock.t"][1:-1]  # the delay is real
+    _, delayed = _run(kit, chain, fmu_dir, tmp_path / "delayed", algorithm="gauss-seidel",
+                      delays=(CouplingOption("gain", "1", "--delay"),))
+    _, plain = _run(kit, chain, fmu_dir, tmp_path / "plain", algorithm="gauss-seidel")
+    assert delayed == jacobi and plain != jacobi
 
 
 def test_a_rate_of_m_steps_every_mth_step_over_m_steps_and_holds_its_outputs(kit, chain, fmu_dir, tmp_path):
@@ -279,7 +282,8 @@ def test_a_rate_of_m_steps_every_mth_step_over_m_steps_and_holds_its_outputs(kit
     hs = r["integrator.h"]
     assert [hs[k + 1] for k in steps_at] == pytest.approx(sizes, rel=1e-15)
     assert all(hs[k + 1] == hs[k] for k in range(10) if k not in steps_at)  # held
-    assert r["gain.y"][1:] == [2 * k * 0.1 for k in range(10)]  # the others at the base rate
+    assert r["gain.u"][1:] == r["clock.t"][:-1]  # the others at the base rate
+    assert r["gain.y"][1:] == [2 * u for u in r["gain.u"][1:]]
 
 
 def test_delay_and_rate_from_the_ssd_annotation_and_the_options_win(kit, chain, fmu_dir, tmp_path):

@@ -45,7 +45,7 @@ PIECEWISE = dict(kind=2, y0=[1.0, 2.0, 0.3], yd0=[0.1, -0.2, 0.05], n_segments=2
                                       np.array([[1.0, 0.5, 0.0], [-2.0, 0.0, 3.0]]))),
     (dict(noise_std=0.01, seed=7), Eq66Trajectory()),
 ])
-def test_target_samples_at_t_k(built_fmus, parameters, trajectory):
+def test_target_outputs_are_the_values_at_its_time(built_fmus, parameters, trajectory):
     t0 = 0.25
     target = Loaded(built_fmus["target"], parameters, start_time=t0)
     target.fmu.exitInitializationMode()
@@ -57,7 +57,12 @@ def test_target_samples_at_t_k(built_fmus, parameters, trajectory):
     for k in range(10):
         t_k = t0 + k * T
         target.fmu.doStep(currentCommunicationPoint=t_k, communicationStepSize=T)
-        np.testing.assert_array_equal(outputs(), expected(t_k))  # held value of the sample t_k
+        np.testing.assert_array_equal(outputs(), expected(t_k + T))  # the values at its new time
+        if parameters.get("noise_std"):  # the noise of t_k+1 however the host rounds its time
+            grid_time = t0 + (k + 1) * T
+            drawn = outputs()[:3] - trajectory(t_k + T)[0]
+            np.testing.assert_allclose(drawn, expected(grid_time)[:3] - trajectory(grid_time)[0], rtol=1e-9)
+            assert np.abs(drawn).max() > 1e-4
         seen.append(outputs())
     assert not np.array_equal(seen[0], seen[-1]) or parameters.get("kind") == 1
     target.fmu.terminate()
