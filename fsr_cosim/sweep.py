@@ -1,8 +1,9 @@
 """Sweeps on Dask: a grid of runs over the values of some keys (--vary), each grid point
 optionally a bisection on one more key (--bisect) for the boundary where docking stops.
 
-A key is a parameter ``INSTANCE.PARAM`` or a coupling option: ``step`` (T, s), ``stop`` (s),
-``algorithm``, ``delay:INSTANCE`` (samples), ``rate:INSTANCE`` (multiple of T). A run is a
+A key is a parameter ``INSTANCE.PARAM`` (or several set to the same value, joined by ``+``:
+``plant.EI1+plant.EI2``) or a coupling option: ``step`` (T, s), ``stop`` (s), ``algorithm``,
+``delay:INSTANCE`` (samples), ``rate:INSTANCE`` (multiple of T). A run is a
 RunRequest (fsr_cosim.runs) judged by its own tracking metrics (docs/metrics.md). Each line's
 next run is submitted as soon as its last one returned, so the lines' searches run
 concurrently. The stability map (fsr_cosim.stability_map) is one sweep: a line per variant,
@@ -36,7 +37,7 @@ SWEEP_CSV, SWEEP_JSON, SWEEP_PNG = "sweep.csv", "sweep.json", "sweep.png"
 SINGLE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
 COUPLING_KEYS = ("delay:", "rate:")
 RUN_FIELDS = ("outcome", "docked", "settling_time_s", "error_at_1s_m", "error_at_1s_rad",
-              "tip_peak_1_m", "tip_peak_2_m", "divergence_time_s")
+              "tip_peak_1_m", "tip_peak_2_m", "divergence_time_s", "wall_s")
 
 
 # ---------------------------------------------------------------------- keys and values
@@ -50,7 +51,7 @@ def apply(request: RunRequest, key: str, value: str) -> RunRequest:
         if key.startswith(prefix):
             field_name = f"{prefix[:-1]}s"
             return replace(request, **{field_name: (*getattr(request, field_name), f"{key[len(prefix):]}={value}")})
-    return replace(request, sets=(*request.sets, f"{key}={value}"))
+    return replace(request, sets=(*request.sets, *(f"{name}={value}" for name in key.split("+"))))
 
 
 def check_key(key: str, location: str) -> list[Problem]:
@@ -59,11 +60,10 @@ def check_key(key: str, location: str) -> list[Problem]:
         return []
     if key.startswith(COUPLING_KEYS):
         return [] if key.partition(":")[2] else [Problem(location, f"{key!r}: no instance after the colon")]
-    component, dot, name = key.partition(".")
-    if dot and component and name:
+    if all(component and name for component, _, name in (part.partition(".") for part in key.split("+"))):
         return []
-    return [Problem(location, f"{key!r} is not INSTANCE.PARAM, step, stop, algorithm, delay:INSTANCE "
-                              "or rate:INSTANCE")]
+    return [Problem(location, f"{key!r} is not INSTANCE.PARAM[+INSTANCE.PARAM...], step, stop, algorithm, "
+                              "delay:INSTANCE or rate:INSTANCE")]
 
 
 def parse_vary(text: str) -> tuple[str, tuple[str, ...]]:
@@ -290,15 +290,16 @@ def run_lines(client, lines: Sequence[Line], key: str | None, out: Path, label: 
 
 def _run_row(value, result: ProbeResult) -> dict:
     """One run's figures for sweep.csv: outcome, docked, settling, error at 1 s, tip peaks,
-    divergence time (None where the run has no such metric)."""
-    metrics = (result.summary or {}).get("metrics", {})
+    divergence time (None where the run has no such metric), the stepping loop's wall time."""
+    summary = result.summary or {}
+    metrics = summary.get("metrics", {})
     tracking, tips, divergence = metrics.get("tracking", {}), metrics.get("tips", {}), metrics.get("divergence", {})
     at_1s = tracking.get("error_at_1s") or {}
     peaks = (tips.get("peak") or [None, None]) + [None, None]
     return {"value": value, "outcome": result.outcome, "docked": result.docks,
             "settling_time_s": tracking.get("settling_time"), "error_at_1s_m": at_1s.get("position"),
             "error_at_1s_rad": at_1s.get("orientation"), "tip_peak_1_m": peaks[0], "tip_peak_2_m": peaks[1],
-            "divergence_time_s": divergence.get("time")}
+            "divergence_time_s": divergence.get("time"), "wall_s": summary.get("stepping_wall_time_s")}
 
 
 def _write_run(folder: Path, result: ProbeResult) -> None:

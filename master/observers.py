@@ -84,18 +84,21 @@ def _pattern_expression(pattern: str) -> re.Pattern:
 
 class CsvWriter(Observer):
     """Streams rows to `path`: ``"time"`` then the selected ``"instance.variable"`` columns
-    (FMPy's format: quoted header, one row per line), every `every`-th row plus the last one.
-    Complete lines are flushed at least every FLUSH_SECONDS, so a failed run leaves a
-    readable file."""
+    (FMPy's format: quoted header, one row per line, each number in Python's shortest
+    round-trip form, `repr`), every `every`-th row plus the last one. Rows are kept in a
+    block of BLOCK_ROWS and written as whole lines at least every FLUSH_SECONDS, so a failed
+    or killed run leaves a file whose complete lines all parse."""
 
     name = "csv"
+    BLOCK_ROWS = 1024
 
     def __init__(self, path: Path, patterns: Sequence[str] = (), every: int = 1):
         self.path, self.patterns, self.every = path, tuple(patterns), max(1, every)
-        self._columns: list[int] = []
-        self._pending: list[str] = []
+        self._columns = np.zeros(0, dtype=np.intp)
+        self._block = np.zeros((0, 1))
+        self._count = 0  # rows in the block
         self._row = 0
-        self._last_row: tuple[float, np.ndarray] | None = None  # a row skipped by `every`
+        self._last_row: np.ndarray | None = None  # a row skipped by `every`
         self._flushed_at = 0.0
         self._file = None
         self.rows_written = 0
@@ -104,21 +107,25 @@ class CsvWriter(Observer):
         return [variables[i] for i in select_columns(variables, self.patterns, "--output")]
 
     def on_start(self, system, variables, experiment):
-        self._columns = select_columns(variables, self.patterns, "--output")
+        self._columns = np.array(select_columns(variables, self.patterns, "--output"), dtype=np.intp)
+        self._block = np.zeros((self.BLOCK_ROWS, len(self._columns) + 1))
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", encoding="utf-8", newline="\n")
+        self._file = open(self.path, "wb")
         names = ["time"] + [variables[i] for i in self._columns]
-        self._file.write(",".join(f'"{name}"' for name in names) + "\n")
+        self._file.write((",".join(f'"{name}"' for name in names) + "\n").encode("utf-8"))
         self._file.flush()
 
     def on_step(self, time, values):
         if self._row % self.every == 0:
-            self._pending.append(_csv_line(time, values[self._columns]))
+            row = self._block[self._count]
+            row[0] = time
+            np.take(values, self._columns, out=row[1:])
+            self._count += 1
             self._last_row = None
-        else:  # formatted only if it turns out to be the last row (formatting is the cost)
-            self._last_row = time, values[self._columns]
+        else:  # written only if it turns out to be the last row
+            self._last_row = np.concatenate(([time], values[self._columns]))
         self._row += 1
-        if clock.monotonic() - self._flushed_at > FLUSH_SECONDS:
+        if self._count == self.BLOCK_ROWS or clock.monotonic() - self._flushed_at > FLUSH_SECONDS:
             self._flush()
         return None
 
@@ -126,15 +133,16 @@ class CsvWriter(Observer):
         if self._file is None:
             return
         if self._last_row is not None:
-            self._pending.append(_csv_line(*self._last_row))
+            self._block[self._count] = self._last_row
+            self._count += 1
         self._flush()
         self._file.close()
 
     def _flush(self) -> None:
-        if self._pending:
-            self._file.write("\n".join(self._pending) + "\n")
-            self.rows_written += len(self._pending)
-            self._pending.clear()
+        if self._count:
+            self._file.write(csv_lines(self._block[:self._count]))
+            self.rows_written += self._count
+            self._count = 0
         self._file.flush()
         self._flushed_at = clock.monotonic()
 
@@ -142,9 +150,27 @@ class CsvWriter(Observer):
         return {"file": self.path.name, "rows": self.rows_written, "columns": len(self._columns) + 1}
 
 
-def _csv_line(time: float, values: np.ndarray) -> str:
-    """One CSV row: shortest round-trip decimals (repr)."""
-    return ",".join(map(repr, [time, *values.tolist()]))
+# orjson writes the shortest round-trip digits, as repr does, and in the same notation except for
+# magnitudes in [1e-9, 1e-4) (1e-7 for repr's 1e-07, 0.000015 for 1.5e-05) and the non-finite,
+# which it cannot write: those cells are written by repr.
+REPR_ONLY = (1e-9, 1e-4)
+
+
+def csv_lines(table: np.ndarray) -> bytes:
+    """The rows of table (n, m) as CSV lines, each number exactly as repr writes it (shortest
+    round-trip decimal; nan, inf), one newline-terminated line per row."""
+    import orjson
+    magnitude = np.abs(table)
+    by_repr = ~((magnitude < REPR_ONLY[0]) | (magnitude >= REPR_ONLY[1])) | ~np.isfinite(table)
+    if by_repr.any():
+        pieces = orjson.dumps(np.where(by_repr, np.nan, table), option=orjson.OPT_SERIALIZE_NUMPY).split(b"null")
+        parts = [b""] * (2 * len(pieces) - 1)
+        parts[0::2] = pieces
+        parts[1::2] = [repr(value).encode("ascii") for value in table[by_repr].tolist()]
+        text = b"".join(parts)
+    else:
+        text = orjson.dumps(table, option=orjson.OPT_SERIALIZE_NUMPY)
+    return b"\n".join(text[2:-2].split(b"],[")) + b"\n"
 
 
 class Progress(Observer):

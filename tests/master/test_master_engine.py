@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import re
 
+import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
@@ -305,3 +306,21 @@ def test_a_bad_delay_or_rate_is_refused_with_where_it_was_given(kit, chain, fmu_
     with pytest.raises(SspError, match=re.escape(f"--x {text[0]}={text[1]}: {message}")):
         master.plan.prepare(folder, tmp_path / "w",
                             RunOptions(**{option: (CouplingOption(text[0], text[1], f"--x {text[0]}={text[1]}"),)}))
+
+
+# ---------------------------------------------------------------------- results
+def test_csv_lines_write_every_number_as_repr_does():
+    """The fast CSV path (orjson, and repr for the magnitudes it writes otherwise) gives the
+    very text of repr, so every number reads back to the same float."""
+    from master.observers import csv_lines
+    rng = np.random.default_rng(3)
+    table = rng.normal(size=(2000, 40)) * 10.0 ** rng.integers(-30, 30, (2000, 40))
+    table[0, :16] = [0.0, -0.0, 1e-5, 1e-4, 1.5e-5, -9.99e-5, 1e16, 1e15, 5e-324, 1.7976931348623157e308,
+                     0.1, 1e-7, 10.000012, -10.00001, 1e-9, 9.99e-10]
+    table[1, :3] = [np.nan, np.inf, -np.inf]
+    lines = csv_lines(table).decode("ascii").split("\n")
+    assert lines[-1] == "" and len(lines) == len(table) + 1
+    assert lines[:-1] == [",".join(map(repr, row)) for row in table.tolist()]
+    finite = np.isfinite(table).all(axis=1)
+    assert np.array_equal(np.array([[float(x) for x in line.split(",")] for line in lines[:-1]])[finite],
+                          table[finite])

@@ -76,9 +76,11 @@ def test_keys_set_what_they_name():
     assert apply(base, "delay:lqr", "1").delays == ("lqr=1",)
     assert apply(base, "rate:lqr", "5").rates == ("lqr=5",)
     assert apply(base, "plant.EI1", "8000").sets == ("plant.EI1=8000",)
+    assert apply(base, "plant.EI1+plant.EI2", "8000").sets == ("plant.EI1=8000", "plant.EI2=8000")
 
 
-@pytest.mark.parametrize("text", ["nothing", "plant.EI1=", "plant=1,2", "delay:=1", "plant.EI1=1,1"])
+@pytest.mark.parametrize("text", ["nothing", "plant.EI1=", "plant=1,2", "delay:=1", "plant.EI1=1,1",
+                                  "plant.EI1+plant=1,2"])
 def test_a_bad_vary_is_refused(text):
     with pytest.raises(SspError, match="--vary"):
         parse_vary(text)

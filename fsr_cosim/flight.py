@@ -1,0 +1,91 @@
+"""What a flight engineer asks of the paper's final scheme (docking_case2), as sweeps
+(fsr_cosim.sweep): how wrong the model may be, how long the gains may be held, what one sample
+of computation delay does, how slowly the LQR may run, how much target-measurement noise the
+loop takes. `run_studies` runs them into out/flight/<study>/; `studies_tables` reads them back
+for docs/findings.md.
+"""
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from .runs import RunRequest
+from .sweep import SWEEP_JSON, SWEEP_PNG, BisectSpec, sweep
+
+SCENARIO = "docking_case2"
+DELAY_TOLERANT = ("tracker.delay_compensation=1", "lqr.delay_compensation=1")
+
+
+@dataclass(frozen=True)
+class Study:
+    """One sweep of the flight studies: its folder name, what it asks, the options of every
+    run (--set, --delay, --rate texts; step in s), the varied keys and the bisection."""
+
+    name: str
+    what: str
+    step: float | None = None
+    sets: tuple[str, ...] = ()
+    delays: tuple[str, ...] = ()
+    rates: tuple[str, ...] = ()
+    vary: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    bisect: BisectSpec | None = None
+
+    def request(self, ssp: Path) -> RunRequest:
+        return RunRequest(ssp / f"{SCENARIO}.ssp", step=self.step, sets=self.sets, delays=self.delays,
+                          rates=self.rates)
+
+
+EI = "plant.EI1+plant.EI2"
+STEP_RANGE = (1e-4, 3e-3)
+STUDIES = (
+    Study("model_EI_softer", "plant arms softer than the design model (EI1 = EI2)", bisect=BisectSpec(EI, 1e4, 2e3)),
+    Study("model_EI_stiffer", "plant arms stiffer than the design model (EI1 = EI2)", bisect=BisectSpec(EI, 1e4, 1e5)),
+    Study("model_m3_lighter", "a lighter payload m3 than the design model's 2 kg", bisect=BisectSpec("plant.m3", 2.0, 0.1)),
+    Study("model_m3_heavier", "a heavier payload m3 than the design model's 2 kg", bisect=BisectSpec("plant.m3", 2.0, 40.0)),
+    Study("gain_hold", "LQR gains held for a period (s), T = 1 ms",
+          bisect=BisectSpec("lqr.gain_update_period", 1e-3, 2.0)),
+    Study("delay_tracker", "one sample of computation delay on the tracker", delays=("tracker=1",),
+          bisect=BisectSpec("step", *STEP_RANGE)),
+    Study("delay_lqr", "one sample of computation delay on the LQR", delays=("lqr=1",),
+          bisect=BisectSpec("step", *STEP_RANGE)),
+    Study("delay_both", "one sample of computation delay on the tracker and the LQR",
+          delays=("tracker=1", "lqr=1"), bisect=BisectSpec("step", *STEP_RANGE)),
+    Study("delay_both_tolerant", "delay on both, the controllers predicting over the delay",
+          delays=("tracker=1", "lqr=1"), sets=DELAY_TOLERANT, bisect=BisectSpec("step", *STEP_RANGE)),
+    Study("lqr_rate", "the LQR every M-th sample of the tracker's T = 1 ms", vary=(("rate:lqr", ("1", "2", "5", "10")),)),
+    Study("target_noise", "measurement noise on the target pose (standard deviation, m and rad)",
+          bisect=BisectSpec("target.noise_std", 1e-6, 1e-2)),
+)
+
+
+def run_studies(ssp: Path, out: Path, workers: int, progress: bool = False,
+                studies: Sequence[Study] = STUDIES) -> None:
+    """Every study's sweep into out/<study name>/."""
+    for study in studies:
+        sweep(study.request(ssp), study.vary, study.bisect, out / study.name, workers, progress=progress)
+
+
+def read_study(out: Path, name: str) -> dict | None:
+    """The sweep.json of one study, None when it was not run."""
+    path = out / name / SWEEP_JSON
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+def edges(document: dict | None) -> dict:
+    """The bracket of a one-line bisection: docking_edge, failing_edge, failing_run, and the
+    stepping wall time (s) of the run at the docking edge and of the run at the start value."""
+    if document is None:
+        return {}
+    line, = document["lines"]
+    bracket = dict(line["bracket"])
+    wall = {run["value"]: run["wall_s"] for run in line["runs"]}
+    start = document["bisect"]["docking"]
+    return bracket | {"runs": len(line["runs"]), "start": start, "wall_at_start_s": wall.get(start),
+                      "wall_at_docking_edge_s": wall.get(bracket["docking_edge"])}
+
+
+def figure_paths(out: Path, studies: Sequence[Study] = STUDIES) -> dict[str, Path]:
+    """{study name: its sweep.png} of the studies that were run."""
+    return {s.name: out / s.name / SWEEP_PNG for s in studies if (out / s.name / SWEEP_PNG).is_file()}
