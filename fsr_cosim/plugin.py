@@ -7,20 +7,30 @@ Published in pyproject.toml under the entry-point group ``master.extensions``.
 from __future__ import annotations
 
 import argparse
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from master.cli import EXIT_OK, add_scenario_options, positive_int
 from master.extensions import Extension
-from master.observers import Observer
-from master.plan import RunPlan
 
-from .runs import single_threaded_blas
+if TYPE_CHECKING:  # the commands import what they need when they run
+    from master.observers import Observer
+    from master.plan import RunPlan
 
 
 def study_observers(plan: RunPlan) -> list[Observer]:
-    """The run metrics of fsr_cosim.metrics, for every run (imported when a run starts)."""
+    """The run metrics of fsr_cosim.metrics, for every run."""
     from .metrics import study_observers as observers
     return observers(plan)
+
+
+@contextmanager
+def blas_limits():
+    """fsr_cosim.runs.single_threaded_blas, imported when a command runs."""
+    from .runs import single_threaded_blas
+    with single_threaded_blas():
+        yield
 
 
 def add_commands(commands: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
@@ -186,4 +196,4 @@ def _findings(arguments: argparse.Namespace) -> int:
 
 
 EXTENSION = Extension(name="fsr-cosim", add_commands=add_commands, observers=study_observers,
-                      run_context=single_threaded_blas)
+                      run_context=blas_limits)

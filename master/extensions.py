@@ -23,10 +23,13 @@ from contextlib import AbstractContextManager, ExitStack
 from dataclasses import dataclass
 from functools import cache
 from importlib.metadata import entry_points
+from typing import TYPE_CHECKING
 
 from .errors import MasterError
-from .observers import Observer
-from .plan import RunPlan
+
+if TYPE_CHECKING:  # at run time the CLI imports them only for a command that runs
+    from .observers import Observer
+    from .plan import RunPlan
 
 GROUP = "master.extensions"
 
