@@ -147,6 +147,43 @@ class TrackingMetrics(_RecordView):
         return tracking_metrics(times, errors, completed, self.step_size)
 
 
+class DockingDeadline(Observer):
+    """Stops a run as soon as it can no longer dock: at the first tracker sample after
+    DOCKING_DEADLINE_S above a bound (docking needs every sample from some t <= 1 s on within
+    both). For searches (sweeps, the map), where only the verdict counts: a run it stops is
+    "stopped by observer" with a reason that starts with CANNOT_DOCK."""
+
+    name = "deadline"
+    CANNOT_DOCK = "cannot dock"
+
+    def __init__(self):
+        self._index = np.zeros(0, dtype=int)
+        self._step_size = 0.0
+        self._previous: float | None = None  # the time of the last row
+
+    def columns(self, variables):
+        return [v for v in variables if v in ERROR_COLUMNS]
+
+    def on_start(self, system, variables, experiment):
+        present = [v for v in ERROR_COLUMNS if v in variables]
+        self._index = np.array([variables.index(v) for v in present], dtype=int) \
+            if len(present) == len(ERROR_COLUMNS) else np.zeros(0, dtype=int)
+        self._step_size = experiment.step_size
+        self._previous = None
+
+    def on_step(self, time, values):
+        sample_time, self._previous = self._previous, time  # the row at t_k+1 holds the sample of t_k
+        if not len(self._index) or sample_time is None or \
+                sample_time <= DOCKING_DEADLINE_S + TIME_TOLERANCE * self._step_size:
+            return None
+        e1, e2, e3 = values[self._index]
+        position, orientation = math.hypot(e1, e2), abs(e3)
+        if position > POSITION_BOUND_M or orientation > ORIENTATION_BOUND_RAD:
+            return (f"{self.CANNOT_DOCK}: the error {position:.3g} m, {orientation:.3g} rad at "
+                    f"t = {sample_time:.9g} s is above the bounds after the {DOCKING_DEADLINE_S:g} s deadline")
+        return None
+
+
 class TipMetrics(_RecordView):
     """summary["metrics"]["tips"]: peak, final and final-window tip deflections."""
 

@@ -36,8 +36,9 @@ class RunRequest:
     """One run: the scenario (.ssp or folder), the options as on the command line (None:
     the scenario's), --set texts INSTANCE.PARAM=VALUE, --delay and --rate texts INSTANCE=N,
     the output folder with the CSV
-    columns to write (patterns as --output; None: no CSV) or None for no files at all, and
-    whether the run has the study metrics (which stop a diverging run)."""
+    columns to write (patterns as --output; None: no CSV) or None for no files at all,
+    whether the run has the study metrics (which stop a diverging run), and whether it stops
+    as soon as it can no longer dock (metrics.DockingDeadline: for searches)."""
 
     scenario: Path
     step: float | None = None
@@ -49,6 +50,7 @@ class RunRequest:
     out: Path | None = None
     columns: tuple[str, ...] | None = ()
     metrics: bool = True
+    stop_when_undockable: bool = False
 
     def options(self) -> RunOptions:
         return RunOptions(step_size=self.step, stop_time=self.stop, algorithm=self.algorithm,
@@ -60,10 +62,12 @@ class RunRequest:
 def run_here(request: RunRequest) -> dict:
     """Run `request` in this process with the study metrics; -> the summary document (as
     summary.json, which is also written when request.out is set). MasterError on bad input."""
-    from .metrics import study_observers
+    from .metrics import DockingDeadline, study_observers
     with tempfile.TemporaryDirectory(prefix="fsr-run-") as workdir:
         plan = prepare(request.scenario, Path(workdir), request.options())
         observers = study_observers(plan) if request.metrics else []
+        if request.stop_when_undockable:
+            observers.append(DockingDeadline())
         if request.out is not None and request.columns is not None:
             observers.insert(0, CsvWriter(request.out / RESULTS_FILE, request.columns))
         with single_threaded_blas():

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 from master.errors import MasterError
 
-from .metrics import DOCKING_DEADLINE_S
+from .metrics import DOCKING_DEADLINE_S, DockingDeadline
 
 PERIOD_DIGITS = 4  # significant digits of a probed T: readable folder names, still << 5 % apart
 
@@ -213,8 +213,9 @@ class Bisection:
         return self.grid_points + max(halvings, 0)
 
 
-def describe(status: str, time: float, tracking: Tracking | None) -> str:
-    """What a run did, for the table: "docked ...", "not settled ...", "diverged at t=...",
+def describe(status: str, time: float, tracking: Tracking | None, message: str = "") -> str:
+    """What a run did, for the table: "docked ...", "not settled ...", "not docked ..." (stopped
+    once it could no longer dock: `message` from metrics.DockingDeadline), "diverged at t=...",
     "stopped by FMU at t=..." or the run's `status` (engine labels) at its last time `time` (s)."""
     if status == "completed" and tracking is not None:
         if tracking.docked:
@@ -223,6 +224,8 @@ def describe(status: str, time: float, tracking: Tracking | None) -> str:
             return f"not settled (settled at {tracking.settling_time:.4g} s, after the {DOCKING_DEADLINE_S:g} s deadline)"
         position, orientation = tracking.final_error
         return f"not settled (final error {position:.3g} m, {orientation:.3g} rad)"
+    if status == "stopped by observer" and message.startswith(DockingDeadline.CANNOT_DOCK):
+        return f"not docked (above the bounds at t={time:.4g} s, after the {DOCKING_DEADLINE_S:g} s deadline)"
     if status == "stopped by observer":
         return f"diverged at t={time:.4g} s"
     return f"{status} at t={time:.4g} s"

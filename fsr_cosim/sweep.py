@@ -198,7 +198,8 @@ def run_probe(request: RunRequest) -> ProbeResult:
     except MasterError as error:
         return ProbeResult(False, "bad input", None, str(error))
     tracking = tracking_of_metrics(summary["metrics"].get("tracking", {}))
-    return ProbeResult(tracking.docked, describe(summary["status"], summary["time"], tracking), summary)
+    return ProbeResult(tracking.docked, describe(summary["status"], summary["time"], tracking, summary["message"]),
+                       summary)
 
 
 @dataclass
@@ -213,7 +214,11 @@ class Line:
     runs: list[dict] = field(default_factory=list)
 
     def request_for(self, value, key: str | None) -> RunRequest:
-        return self.request if value is None else apply(self.request, key, repr(value))
+        """The run of `value` of the bisected `key` (None: the line's one run). A bisection
+        only needs the verdict: its runs stop as soon as they can no longer dock."""
+        if value is None:
+            return self.request
+        return replace(apply(self.request, key, repr(value)), stop_when_undockable=True)
 
 
 def grid_lines(base: RunRequest, vary: Sequence[tuple[str, tuple[str, ...]]],

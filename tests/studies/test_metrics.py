@@ -10,7 +10,7 @@ import pytest
 
 from fsr_cosim.build import repository_root
 from fsr_cosim.figures import plant_robot, read_run
-from fsr_cosim.metrics import (BURST_FLOOR, DivergenceDetector, burst_flags, metric_observers,
+from fsr_cosim.metrics import (BURST_FLOOR, DivergenceDetector, DockingDeadline, burst_flags, metric_observers,
                                tip_metrics, tracking_metrics)
 from fsr_cosim.names import DIVERGENCE_CATEGORY
 from fsr_cosim.runs import RunRequest, run_here
@@ -138,6 +138,19 @@ def test_controller_columns_are_read_one_sample_back_and_plant_columns_at_their_
     assert metrics["commands"]["peak"] == {"tracker.F[1]": 10.0}
     assert metrics["tips"]["peak"] == [pytest.approx(0.1), 0.0]
     assert metrics["divergence"] == {"detected": False, "time": None, "reason": None, "tip_bound_m": 1.0}
+
+
+def test_the_deadline_stops_a_run_at_its_first_sample_above_a_bound_after_1s():
+    """Rows every 0.1 s; the row at t_k+1 holds the tracker's sample of t_k. An error above
+    the bound up to the sample at 1 s is allowed; the sample at 1.1 s (row at 1.2 s) is not."""
+    step = 0.1
+    rows = [[0, 0.002 if k <= 12 else 0.0, 0, 0, 0, 0, 0] for k in range(20)]
+    deadline = DockingDeadline()
+    reasons = feed([deadline], rows, step)
+    assert len(reasons) == 1 and reasons[0].startswith(DockingDeadline.CANNOT_DOCK)
+    assert "at t = 1.1 s" in reasons[0]
+    calm = [[0, 0.002 if k <= 11 else 0.0, 0, 0, 0, 0, 0] for k in range(20)]  # last above: the sample at 1 s
+    assert feed([DockingDeadline()], calm, step) == []
 
 
 def test_divergence_stops_at_the_tip_bound_or_a_non_finite_value():
