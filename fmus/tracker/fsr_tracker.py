@@ -5,14 +5,20 @@ and holds the commands computed from them over [t_k, t_k+1); the sample time t_k
 master gives it) drives the case-2 schedule of Eq. (70). The decay rates sigma / alpha_i are
 fixed at the first doStep from the Lyapunov values there (ERRATA 7, 13). Until the first
 doStep every output is zero.
+
+Delay compensation (`delay_compensation` = D > 0, for a tracker whose commands reach the
+plant D samples after they are computed): the law runs on the measurement carried forward
+over the D commands already sent (fsr.tracking.predicted) and at the sample time t_k + D T.
 """
+from collections import deque
+
 import numpy as np
 from pythonfmu import Fmi2Causality
 
 from fsr.filters import FirstOrderLowPass
 from fsr.fmi_support import ArraySlave
 from fsr.robot import N_RIGID
-from fsr.tracking import PAPER_DTHETA, TrackerSettings, TrackingLaw, Measurement
+from fsr.tracking import PAPER_DTHETA, Measurement, TrackerSettings, TrackingLaw, predicted
 
 PARAMETER = Fmi2Causality.parameter
 INPUT = Fmi2Causality.input
@@ -54,6 +60,8 @@ class Tracker(ArraySlave):
         self.tip_acceleration_tau = self.real_scalar(
             "tip_acceleration_tau", PARAMETER, "time constant of a first-order low-pass on the measured tip "
             "acceleration [s] (0: none); see fsr.filters", start=0.0)
+        self.integer_parameter("delay_compensation", 0, "D: the commands reach the plant D samples "
+                               "after they are computed; the law predicts the state over them (0: none)")
         self.robot_parameters("design model")
         self.yt = self.real_vector("yt", 3, INPUT, "target pose x_t, y_t [m], theta_t [rad]")
         self.ytd = self.real_vector("ytd", 3, INPUT, "target rate [m/s, m/s, rad/s]")
@@ -82,12 +90,21 @@ class Tracker(ArraySlave):
             **{name: float(view[0]) for name, view in self.scalars.items()})
         self.law = TrackingLaw(robot, settings)
         self.tip_filter = FirstOrderLowPass(float(self.tip_acceleration_tau[0]))
+        if self.delay_compensation < 0:
+            raise ValueError(f"delay_compensation = {self.delay_compensation}: must be an integer >= 0")
+        # the plant applies these over the next D steps: zeros until the first commands arrive
+        self.sent = deque(np.zeros(N_RIGID) for _ in range(self.delay_compensation))
 
     def step(self, current_time, step_size):
         # the input views, not copies: the law reads them during this call and keeps none
         m = Measurement(self.yt, self.ytd, self.ytdd, self.q, self.qd, self.u_tip, self.u_tip_d,
                         self.tip_filter(self.u_tip_dd, step_size))
-        command = self.law.step(current_time, m)
+        if self.sent:
+            m = predicted(m, self.sent, step_size)
+        command = self.law.step(current_time + len(self.sent) * step_size, m)
+        if self.sent:
+            self.sent.popleft()
+            self.sent.append(command.u_r.copy())
         values = np.concatenate((command.F, command.u_r, command.e, command.ed, [command.V],
                                  command.V_i))
         if not np.isfinite(values).all():

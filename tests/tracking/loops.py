@@ -6,6 +6,7 @@ at every stage of scipy's solve_ivp (DOP853, tight tolerances), i.e. in continuo
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,7 +14,7 @@ from scipy.integrate import solve_ivp
 
 from fsr.plant import PlantModel
 from fsr.robot import N_Q, N_RIGID, paper_initial_state
-from fsr.tracking import Measurement, TrackingLaw
+from fsr.tracking import Command, Measurement, TrackingLaw, predicted
 
 METHOD = "LSODA"
 
@@ -64,19 +65,34 @@ def _series(t, states, commands):
     return Run(np.asarray(t), q, qd, pick("e"), pick("z"), pick("V_i"), pick("u_r"), pick("F"))
 
 
-def run_discrete(law: TrackingLaw, trajectory, T: float, t_end: float) -> Run:
-    """Sample the law at t_k = k T, hold F over [t_k, t_k+1), advance the rigid plant."""
+def run_discrete(law: TrackingLaw, trajectory, T: float, t_end: float, delay: int = 0,
+                 compensated: bool = False) -> Run:
+    """Sample the law at t_k = k T, hold F over [t_k+D, t_k+D+1) (a computation delay of
+    D = `delay` samples; zero commands before the first arrives), advance the rigid plant.
+    `compensated`: the law runs on the measurement predicted over the D commands sent and
+    not yet applied (fsr.tracking.predicted), at t_k + D T."""
     plant = PlantModel(law.robot, rigid=True)
     q, qd = rigid_initial_state()
     F = np.zeros(N_Q)
+    in_flight = deque(command_at_rest() for _ in range(delay))
     times, states, commands = [], [], []
     for k in range(int(round(t_end / T)) + 1):
         t = k * T
-        command = law.step(t, measurement(trajectory, t, q, qd))
+        m = measurement(trajectory, t, q, qd)
+        if compensated:
+            m = predicted(m, [c.u_r for c in in_flight], T)
+        command = law.step(t + delay * T if compensated else t, m)
         times.append(t), states.append((q, qd)), commands.append(command)
-        F[:N_RIGID] = command.F
+        in_flight.append(command)
+        F[:N_RIGID] = in_flight.popleft().F
         q, qd = plant.advance(q, qd, F, T, T)
     return _series(times, states, commands)
+
+
+def command_at_rest() -> Command:
+    """What the plant applies before the first command of a delayed law arrives: nothing."""
+    zero = np.zeros(N_RIGID)
+    return Command(zero, zero, np.zeros(3), np.zeros(3), np.zeros(3), 0.0, np.zeros(3))
 
 
 def run_continuous(law: TrackingLaw, trajectory, t_eval: np.ndarray, breaks=()) -> Run:

@@ -7,7 +7,7 @@ import pytest
 
 from fsr.robot import Robot
 from fsr.target import ConstantPose, Eq66Trajectory, PiecewiseAcceleration
-from fsr.tracking import TrackerSettings, TrackingLaw
+from fsr.tracking import Measurement, TrackerSettings, TrackingLaw, predicted
 from tests.tracking.loops import run_discrete
 
 T = 1e-3
@@ -57,3 +57,31 @@ def test_other_targets_settle(case, trajectory, name):
     assert settle < 2.5  # within t_s of Eq. (68)
     assert error[run.t >= settle].max() < TOL
     assert chattering_samples(run) < 50
+
+
+def test_a_delayed_law_predicting_over_its_delay_tracks_as_the_undelayed_one():
+    """Commands that reach the rigid plant 3 samples late: uncompensated the error after 1 s
+    doubles and the force alternates 3 times as much; predicting the state over the commands
+    in flight (fsr.tracking.predicted) brings both back to the undelayed law's."""
+    runs = {key: run_discrete(TrackingLaw(ROBOT, TrackerSettings(algorithm=2, case=2, delta_i=(20.0,) * 3,
+                                                                 eps_sat=0.02)),
+                              Eq66Trajectory(), T, 2.0, delay=delay, compensated=compensated)
+            for key, (delay, compensated) in {"none": (0, False), "late": (3, False), "predicted": (3, True)}.items()}
+    error = {key: run.tracking_error()[run.t > 1.0].max() for key, run in runs.items()}
+    alternation = {key: np.abs(np.diff(run.F[:, 0], 2)).max() for key, run in runs.items()}
+    assert error["late"] > 2.0 * error["none"] and alternation["late"] > 1.5 * alternation["none"]
+    assert error["predicted"] < 1.05 * error["none"] and alternation["predicted"] < alternation["none"]
+    assert all(run.settling_time(TOL) < 1.0 for run in runs.values())
+
+
+def test_the_prediction_is_exact_for_constant_accelerations():
+    m = Measurement(np.array([1.0, 2.0, 0.1]), np.array([0.5, 0.0, 0.2]), np.array([0.1, -0.2, 0.0]),
+                    np.arange(6.0), np.ones(6), np.array([0.01, 0.02]), np.array([0.1, 0.0]), np.array([1.0, 2.0]))
+    u_r = np.linspace(-1.0, 1.0, 6)
+    ahead = predicted(m, [u_r] * 4, 0.01)
+    tau = 0.04
+    np.testing.assert_allclose(ahead.q_r, m.q_r + tau * m.qd_r + 0.5 * tau ** 2 * u_r, rtol=1e-13)
+    np.testing.assert_allclose(ahead.qd_r, m.qd_r + tau * u_r, rtol=1e-13)
+    np.testing.assert_allclose(ahead.yt, m.yt + tau * m.ytd + 0.5 * tau ** 2 * m.ytdd, rtol=1e-13)
+    np.testing.assert_allclose(ahead.u_tip_d, m.u_tip_d + tau * m.u_tip_dd, rtol=1e-13)
+    assert all(np.array_equal(a, b) for a, b in zip(vars(predicted(m, [], 0.01)).values(), vars(m).values()))
