@@ -45,7 +45,9 @@ STUDIES = (
     Study("model_m3_lighter", "a lighter payload m3 than the design model's 2 kg", bisect=BisectSpec("plant.m3", 2.0, 0.1)),
     Study("model_m3_heavier", "a heavier payload m3 than the design model's 2 kg", bisect=BisectSpec("plant.m3", 2.0, 40.0)),
     Study("gain_hold", "LQR gains held for a period (s), T = 1 ms",
-          bisect=BisectSpec("lqr.gain_update_period", 1e-3, 2.0)),
+          bisect=BisectSpec("lqr.gain_update_period", 1e-3, 10.0)),
+    Study("gain_hold_T1.25ms", "LQR gains held for a period (s), T = 1.25 ms (below the map's threshold)",
+          step=1.25e-3, bisect=BisectSpec("lqr.gain_update_period", 1.25e-3, 10.0)),
     Study("delay_tracker", "one sample of computation delay on the tracker", delays=("tracker=1",),
           bisect=BisectSpec("step", *STEP_RANGE)),
     Study("delay_lqr", "one sample of computation delay on the LQR", delays=("lqr=1",),
@@ -89,3 +91,76 @@ def edges(document: dict | None) -> dict:
 def figure_paths(out: Path, studies: Sequence[Study] = STUDIES) -> dict[str, Path]:
     """{study name: its sweep.png} of the studies that were run."""
     return {s.name: out / s.name / SWEEP_PNG for s in studies if (out / s.name / SWEEP_PNG).is_file()}
+
+
+# ---------------------------------------------------------------------- tables for docs/findings.md
+def _number(value, digits: int = 4) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    return f"{value:.{digits}g}" if isinstance(value, (int, float)) else str(value)
+
+
+def bisection_table(out: Path, rows: Sequence[tuple[str, str]], unit: str, scale: float = 1.0) -> str:
+    """A markdown table of one-line bisections: (study name, label) rows; the edges shown in
+    `unit` (values times `scale`)."""
+    lines = [f"| study | docks up to [{unit}] | fails from [{unit}] | the failing run | runs |",
+             "|---|---|---|---|---|"]
+    for name, label in rows:
+        bracket = edges(read_study(out, name))
+        if not bracket:
+            lines.append(f"| {label} | (not run) | | | |")
+            continue
+        def shown(value):
+            return _number(None if value is None else value * scale)
+        lines.append(f"| {label} | {shown(bracket['docking_edge'])} | {shown(bracket['failing_edge'])} | "
+                     f"{bracket['failing_run'] or '-'} | {bracket['runs']} |")
+    return "\n".join(lines)
+
+
+def grid_table(out: Path, name: str, key: str) -> str:
+    """A markdown table of a one-key grid study: value, outcome, settling time, tip peaks."""
+    document = read_study(out, name)
+    if document is None:
+        return "(not run)"
+    lines = [f"| {key} | outcome | docked | settling [s] | tip peaks [m] | stepping wall [s] |",
+             "|---|---|---|---|---|---|"]
+    for line in document["lines"]:
+        run, = line["runs"]
+        lines.append(f"| {line['values'][key]} | {run['outcome']} | {_number(run['docked'])} | "
+                     f"{_number(run['settling_time_s'])} | {_number(run['tip_peak_1_m'], 3)} / "
+                     f"{_number(run['tip_peak_2_m'], 3)} | {_number(run['wall_s'], 3)} |")
+    return "\n".join(lines)
+
+
+def gain_hold_speed(out: Path) -> str:
+    """The stepping wall time of the run with gains every sample and of the run at the
+    longest hold that docks, in words."""
+    bracket = edges(read_study(out, "gain_hold"))
+    if not bracket or bracket.get("wall_at_docking_edge_s") is None:
+        return "(not run)"
+    return (f"stepping wall time {_number(bracket['wall_at_start_s'], 3)} s with the gains of every sample, "
+            f"{_number(bracket['wall_at_docking_edge_s'], 3)} s with the longest hold that docks "
+            f"({_number(bracket['docking_edge'])} s)")
+
+
+def tables(out: Path) -> dict[str, str]:
+    """The placeholders of the flight section of docs/findings.template.md."""
+    return {
+        "{{FLIGHT_MODEL}}": bisection_table(out, [
+            ("model_EI_softer", "plant arms softer, EI1 = EI2 (design 1e4 N m^2)"),
+            ("model_EI_stiffer", "plant arms stiffer, EI1 = EI2 (design 1e4 N m^2)"),
+            ("model_m3_lighter", "lighter payload m3 (design 2 kg)"),
+            ("model_m3_heavier", "heavier payload m3 (design 2 kg)")], "N m^2 or kg"),
+        "{{FLIGHT_GAINS}}": bisection_table(out, [("gain_hold", "LQR gains held, T = 1 ms"),
+                                                  ("gain_hold_T1.25ms", "LQR gains held, T = 1.25 ms")], "s"),
+        "{{FLIGHT_GAINS_SPEED}}": gain_hold_speed(out),
+        "{{FLIGHT_DELAY}}": bisection_table(out, [
+            ("delay_tracker", "one sample on the tracker"), ("delay_lqr", "one sample on the LQR"),
+            ("delay_both", "one sample on both"),
+            ("delay_both_tolerant", "one sample on both, controllers predicting over it")], "ms", 1e3),
+        "{{FLIGHT_RATE}}": grid_table(out, "lqr_rate", "rate:lqr"),
+        "{{FLIGHT_NOISE}}": bisection_table(out, [("target_noise", "target pose noise, standard deviation")],
+                                            "m, rad"),
+    }
