@@ -15,7 +15,7 @@ from .runs import RunRequest
 from .sweep import SWEEP_JSON, SWEEP_PNG, BisectSpec, sweep
 
 SCENARIO = "docking_case2"
-DELAY_TOLERANT = ("tracker.delay_compensation=1", "lqr.delay_compensation=1")
+DELAY_TOLERANT = ("tracker.delay_compensation=1",)
 
 
 @dataclass(frozen=True)
@@ -54,8 +54,8 @@ STUDIES = (
           bisect=BisectSpec("step", *STEP_RANGE)),
     Study("delay_both", "one sample of computation delay on the tracker and the LQR",
           delays=("tracker=1", "lqr=1"), bisect=BisectSpec("step", *STEP_RANGE)),
-    Study("delay_both_tolerant", "delay on both, the controllers predicting over the delay",
-          delays=("tracker=1", "lqr=1"), sets=DELAY_TOLERANT, bisect=BisectSpec("step", *STEP_RANGE)),
+    Study("delay_tracker_tolerant", "one sample of delay on the tracker, the tracker predicting over it",
+          delays=("tracker=1",), sets=DELAY_TOLERANT, bisect=BisectSpec("step", *STEP_RANGE)),
     Study("lqr_rate", "the LQR every M-th sample of the tracker's T = 1 ms", vary=(("rate:lqr", ("1", "2", "5", "10")),)),
     Study("target_noise", "measurement noise on the target pose (standard deviation, m and rad)",
           bisect=BisectSpec("target.noise_std", 1e-6, 1e-2)),
@@ -159,7 +159,7 @@ def tables(out: Path) -> dict[str, str]:
         "{{FLIGHT_DELAY}}": bisection_table(out, [
             ("delay_tracker", "one sample on the tracker"), ("delay_lqr", "one sample on the LQR"),
             ("delay_both", "one sample on both"),
-            ("delay_both_tolerant", "one sample on both, controllers predicting over it")], "ms", 1e3),
+            ("delay_tracker_tolerant", "one sample on the tracker, which predicts over it")], "ms", 1e3),
         "{{FLIGHT_RATE}}": grid_table(out, "lqr_rate", "rate:lqr"),
         "{{FLIGHT_NOISE}}": bisection_table(out, [("target_noise", "target pose noise, standard deviation")],
                                             "m, rad"),

@@ -140,15 +140,16 @@ def predicted(m: Measurement, past_u_r, T: float) -> Measurement:
     """The measurement `m` (sampled at t_k) carried forward over the commands already sent
     and not yet applied: past_u_r, the rigid accelerations u_r (6,) [m/s^2, rad/s^2] the plant
     applies over the next len(past_u_r) steps of T [s], oldest first. The rigid design model
-    (Eq. 21 with the commands realised: q_r'' = u_r) and a target and tips at constant
-    acceleration, each step exact for a constant acceleration. For a controller whose
+    (Eq. 21 with the commands realised: q_r'' = u_r), a target at constant acceleration and
+    tips at constant rate (their measured acceleration, up to 1e4 m/s^2 at the start of a
+    manoeuvre, is the elastic vibration's, not a trend), each step exact for that motion. For a controller whose
     commands reach the plant D samples late (delay compensation): its law then runs on the
     state at t_k+D."""
     q_r, qd_r, yt, ytd, tip, tip_d = m.q_r, m.qd_r, m.yt, m.ytd, m.u_tip, m.u_tip_d
     for u_r in past_u_r:
         q_r, qd_r = q_r + T * qd_r + 0.5 * T * T * u_r, qd_r + T * u_r
         yt, ytd = yt + T * ytd + 0.5 * T * T * m.ytdd, ytd + T * m.ytdd
-        tip, tip_d = tip + T * tip_d + 0.5 * T * T * m.u_tip_dd, tip_d + T * m.u_tip_dd
+        tip = tip + T * tip_d
     return Measurement(yt, ytd, m.ytdd, q_r, qd_r, tip, tip_d, m.u_tip_dd)
 
 

@@ -74,7 +74,7 @@ def test_a_delayed_law_predicting_over_its_delay_tracks_as_the_undelayed_one():
     assert all(run.settling_time(TOL) < 1.0 for run in runs.values())
 
 
-def test_the_prediction_is_exact_for_constant_accelerations():
+def test_the_prediction_is_exact_for_constant_accelerations_and_tip_rates():
     m = Measurement(np.array([1.0, 2.0, 0.1]), np.array([0.5, 0.0, 0.2]), np.array([0.1, -0.2, 0.0]),
                     np.arange(6.0), np.ones(6), np.array([0.01, 0.02]), np.array([0.1, 0.0]), np.array([1.0, 2.0]))
     u_r = np.linspace(-1.0, 1.0, 6)
@@ -83,5 +83,6 @@ def test_the_prediction_is_exact_for_constant_accelerations():
     np.testing.assert_allclose(ahead.q_r, m.q_r + tau * m.qd_r + 0.5 * tau ** 2 * u_r, rtol=1e-13)
     np.testing.assert_allclose(ahead.qd_r, m.qd_r + tau * u_r, rtol=1e-13)
     np.testing.assert_allclose(ahead.yt, m.yt + tau * m.ytd + 0.5 * tau ** 2 * m.ytdd, rtol=1e-13)
-    np.testing.assert_allclose(ahead.u_tip_d, m.u_tip_d + tau * m.u_tip_dd, rtol=1e-13)
+    np.testing.assert_allclose(ahead.u_tip, m.u_tip + tau * m.u_tip_d, rtol=1e-13)
+    np.testing.assert_array_equal(ahead.u_tip_d, m.u_tip_d)
     assert all(np.array_equal(a, b) for a, b in zip(vars(predicted(m, [], 0.01)).values(), vars(m).values()))
