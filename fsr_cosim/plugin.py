@@ -98,18 +98,23 @@ def _add_map(commands, common) -> None:
                         help="comma-separated variant names (default: all; see docs/stability.md)")
     parser.add_argument("--t-min", type=float, default=1e-4, help="bracket's small end (s), default 1e-4")
     parser.add_argument("--t-max", type=float, default=1e-2, help="bracket's large end (s), default 1e-2")
-    parser.add_argument("--grid", type=int, default=2, metavar="N",
-                        help="log-spaced probes on the bracket before bisecting (default 2: its ends)")
-    parser.add_argument("--tolerance", type=float, default=0.05,
-                        help="relative width at which bisection stops (default 0.05)")
     parser.add_argument("--stop", type=float,
                         help="stop time of each run (s); default the scenario's: a slow divergence "
                              "can start after 2 s (docs/stability.md)")
+    _add_search_options(parser, "map")
+    parser.set_defaults(handler=_map)
+
+
+def _add_search_options(parser: argparse.ArgumentParser, command: str) -> None:
+    """The options of a search on Dask: bisection, workers or scheduler, output, progress."""
+    parser.add_argument("--grid", type=int, default=2, metavar="N",
+                        help="log-spaced probes on the bisection's range first (default 2: its ends)")
+    parser.add_argument("--tolerance", type=float, default=0.05,
+                        help="relative width at which bisection stops (default 0.05)")
     parser.add_argument("--workers", type=positive_int, help="local worker processes (default: cores)")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a running Dask scheduler")
-    parser.add_argument("--out", type=Path, help="output folder (default results/map_<scenario>)")
+    parser.add_argument("--out", type=Path, help=f"output folder (default results/{command}_<scenario>)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.set_defaults(handler=_map)
 
 
 def _map(arguments: argparse.Namespace) -> int:
@@ -142,14 +147,7 @@ def _add_sweep(commands, common) -> None:
                         help="values of one key; repeatable (the grid is their product)")
     parser.add_argument("--bisect", metavar="KEY=DOCKING:FAILING",
                         help="bisect KEY (log scale) from a value that docks to one that fails")
-    parser.add_argument("--tolerance", type=float, default=0.05,
-                        help="relative width at which bisection stops (default 0.05)")
-    parser.add_argument("--grid", type=int, default=2, metavar="N",
-                        help="log-spaced probes on the bisection's range first (default 2: its ends)")
-    parser.add_argument("--workers", type=positive_int, help="local worker processes (default: cores)")
-    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a running Dask scheduler")
-    parser.add_argument("--out", type=Path, help="output folder (default results/sweep_<scenario>)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_search_options(parser, "sweep")
     parser.set_defaults(handler=_sweep)
 
 
