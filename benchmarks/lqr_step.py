@@ -30,7 +30,7 @@ def measure():
     from fsr import vibration as vib
     from fsr.plant import PlantModel
     from fsr.robot import Robot, paper_initial_state
-    from fsr_cosim.build import build_fmus, repository_root
+    from fsr_cosim.build import Sources, build_fmus, repository_root
 
     robot = Robot()
     plant = PlantModel(robot)
@@ -81,7 +81,7 @@ def measure():
             parts["step()"].append(time.perf_counter() - t0)
 
     with tempfile.TemporaryDirectory() as folder:
-        path = build_fmus(repository_root(), Path(folder), ["lqr"])[0]
+        path = build_fmus(Sources.of_repository(repository_root()), Path(folder), ["lqr"])[0]
         description = read_model_description(path)
         refs = {v.name: v.valueReference for v in description.modelVariables}
         slave = FMU2Slave(guid=description.guid, unzipDirectory=extract(path),
@@ -117,7 +117,7 @@ def docking_replay(robot, design) -> list[float]:
     the plant state of the row at t_k with the tracker commands computed at t_k (held in the
     row at t_k+1, docs/master.md)."""
     from fsr import vibration as vib
-    from fsr_cosim.build import build_fmus, repository_root
+    from fsr_cosim.build import Sources, build_fmus, repository_root
     from master.cli import main as master
     from fsr_cosim.figures import read_run
     from master.pack import pack_scenario
@@ -125,7 +125,7 @@ def docking_replay(robot, design) -> list[float]:
     repo = repository_root()
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
-        build_fmus(repo, folder / "fmus")
+        build_fmus(Sources.of_repository(repo), folder / "fmus")
         archive = pack_scenario(repo / "ssp" / "docking_paper_T", folder / "fmus", folder / "docking.ssp")
         master(["run", str(archive), "--stop", "0.5", "--quiet", "--out", str(folder / "run"),
                 "--output", "plant.q*", "--output", "tracker.u_r", "--output", "tracker.F"])

@@ -76,11 +76,11 @@ def fmu_wall_time() -> tuple[float, float] | None:
     runs in this process), None if it does not build."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    from fsr_cosim.build import build_fmus
+    from fsr_cosim.build import Sources, build_fmus
 
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            fmu = build_fmus(ROOT, Path(tmp), ["plant"])[0]
+            fmu = build_fmus(Sources.of_repository(ROOT), Path(tmp), ["plant"])[0]
         except Exception as error:  # the FMU build belongs to others; report and go on
             print(f"plant FMU: not built ({type(error).__name__}: {error})")
             return None

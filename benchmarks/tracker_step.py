@@ -14,7 +14,7 @@ from fmpy.fmi2 import FMU2Slave
 from fsr.robot import Robot, paper_initial_state
 from fsr.target import Eq66Trajectory
 from fsr.tracking import Measurement, TrackerSettings, TrackingLaw
-from fsr_cosim.build import build_fmus, repository_root
+from fsr_cosim.build import Sources, build_fmus, repository_root
 
 INPUTS = (("yt", 3), ("ytd", 3), ("ytdd", 3), ("q", 6), ("qd", 6), ("u_tip", 2), ("u_tip_d", 2),
           ("u_tip_dd", 2))
@@ -46,7 +46,7 @@ def main(n=2000, T=1e-3):
         m = Measurement(*values)
         print(f"numpy law, algorithm {algorithm}: {per_sample_us(lambda k: law.step(k * T, m), n):8.1f} us/sample")
     with tempfile.TemporaryDirectory() as tmp:
-        path = build_fmus(repository_root(), Path(tmp), ["tracker"])[0]
+        path = build_fmus(Sources.of_repository(repository_root()), Path(tmp), ["tracker"])[0]
         md = read_model_description(str(path))
         vr = {v.name: v.valueReference for v in md.modelVariables}
         refs = lambda spec: [vr[f"{name}[{i}]"] for name, size in spec for i in range(1, size + 1)]  # noqa: E731

@@ -20,6 +20,8 @@ script, an invalid model description), so `master build` exits with the bad-inpu
 from __future__ import annotations
 
 import hashlib
+import importlib.resources
+import importlib.util
 import os
 import re
 import shutil
@@ -27,14 +29,17 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from fmpy.validation import validate_fmu
 from pythonfmu.builder import FmuBuilder
 
+from master import __version__
 from master.errors import MasterError
 
 SHARED_PACKAGE = "fsr"
+BUILD_MODULE = "_build"  # the module of the staged package that says which build it is
 
 
 class BuildError(MasterError):
@@ -44,14 +49,39 @@ class BuildError(MasterError):
         super().__init__(" | ".join(line.strip() for line in message.splitlines() if line.strip()))
 
 
-def fmu_sources(fmus_dir: Path) -> dict[str, Path]:
-    """{name: script} for every fmus/<name>/fsr_<name>.py, sorted by name."""
-    sources = {}
-    for folder in sorted(p for p in fmus_dir.iterdir() if p.is_dir()):
+@dataclass(frozen=True)
+class Sources:
+    """What a build reads: the folder of the FMU scripts (<name>/fsr_<name>.py), the shared
+    package `fsr` and the folder of the scenario folders."""
+
+    scripts: Path
+    shared: Path
+    scenarios: Path
+
+    @classmethod
+    def of_repository(cls, repo: Path) -> "Sources":
+        """The sources of a checkout: fmus/, fmus/fsr, ssp/."""
+        return cls(repo / "fmus", repo / "fmus" / SHARED_PACKAGE, repo / "ssp")
+
+    @classmethod
+    def installed(cls) -> "Sources":
+        """The sources installed with this package (a wheel's package data, or the checkout
+        of an editable install)."""
+        shared = importlib.util.find_spec(SHARED_PACKAGE).submodule_search_locations[0]
+        return cls(Path(str(importlib.resources.files("fsr_cosim.fmu_scripts"))), Path(shared),
+                   Path(str(importlib.resources.files("fsr_cosim.scenarios"))))
+
+
+def fmu_sources(scripts: Path) -> dict[str, Path]:
+    """{name: script} for every <name>/fsr_<name>.py in `scripts`, sorted by name."""
+    if not scripts.is_dir():
+        raise BuildError(f"{scripts}: no such folder of FMU sources")
+    found = {}
+    for folder in sorted(p for p in scripts.iterdir() if p.is_dir()):
         script = folder / f"fsr_{folder.name}.py"
         if script.is_file():
-            sources[folder.name] = script
-    return sources
+            found[folder.name] = script
+    return found
 
 
 SOURCE_FILES = ("*.py", "*.c")
@@ -68,11 +98,15 @@ def package_name(package: Path) -> str:
     return f"{SHARED_PACKAGE}_{digest.hexdigest()[:12]}"
 
 
-def stage_package(fmus_dir: Path, stage: Path) -> Path:
-    """A copy of fmus_dir/fsr (sources only) in `stage` under its package_name; -> the copy."""
-    source = fmus_dir / SHARED_PACKAGE
-    copy = stage / package_name(source)
+def stage_package(source: Path, stage: Path) -> Path:
+    """A copy of the shared package `source` (sources only) in `stage` under its package_name,
+    with the build's identity (BUILD_MODULE: the version and the digest); -> the copy."""
+    name = package_name(source)
+    copy = stage / name
     shutil.copytree(source, copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "scalar_generated.h"))
+    (copy / f"{BUILD_MODULE}.py").write_text(
+        f'"""This build of the FMUs: written by `master build`."""\nTOOL = "fsr-cosim"\n'
+        f'VERSION = "{__version__}"\nDIGEST = "{name.removeprefix(SHARED_PACKAGE + "_")}"\n', encoding="utf-8")
     return copy
 
 
@@ -101,23 +135,23 @@ def warn_on_stderr(message: str) -> None:
     print(f"master build: warning: {message}", file=sys.stderr)
 
 
-def build_fmus(repo_root: Path, out_dir: Path, names: list[str] | None = None,
+def build_fmus(sources: Sources, out_dir: Path, names: list[str] | None = None,
                warn: Callable[[str], None] = warn_on_stderr) -> list[Path]:
-    """Build fmus/<name>/ into out_dir/<name>.fmu for every name (all when None); what the
-    user should know (the kernel could not be compiled) goes to warn, one line."""
-    fmus_dir = repo_root / "fmus"
-    sources = fmu_sources(fmus_dir)
-    unknown = sorted(set(names or []) - set(sources))
+    """Build every <name>/fsr_<name>.py of sources.scripts into out_dir/<name>.fmu (all when
+    `names` is None); what the user should know (the kernel could not be compiled) goes to
+    warn, one line."""
+    scripts = fmu_sources(sources.scripts)
+    unknown = sorted(set(names or []) - set(scripts))
     if unknown:
-        raise BuildError(f"no FMU source for {', '.join(unknown)} in {fmus_dir}")
+        raise BuildError(f"no FMU source for {', '.join(unknown)} in {sources.scripts}")
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="fsr-build-", dir=out_dir) as stage:
-        shared = stage_package(fmus_dir, Path(stage))
+        shared = stage_package(sources.shared, Path(stage))
         kernel_problem = build_kernel(shared)
         if kernel_problem:
             warn(kernel_problem)
-        return [_build_one(sources[name], shared, Path(stage), out_dir / f"{name}.fmu")
-                for name in names or list(sources)]
+        return [_build_one(scripts[name], shared, Path(stage), out_dir / f"{name}.fmu")
+                for name in names or list(scripts)]
 
 
 def _build_one(script: Path, shared: Path, stage: Path, target: Path) -> Path:

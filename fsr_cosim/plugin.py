@@ -44,21 +44,23 @@ def add_commands(commands: argparse._SubParsersAction, common: argparse.Argument
 
 def _add_build(commands, common) -> None:
     parser = commands.add_parser("build", parents=[common], help="build FMUs and pack scenarios",
-                                 description="Build fmus/<name>/ into OUT/fmus/<name>.fmu, then pack "
-                                             "ssp/<name>/ into OUT/ssp/<name>.ssp.")
-    parser.add_argument("--repo", type=Path, default=Path.cwd(), help="repository root (default .)")
-    parser.add_argument("--out", type=Path, help="output folder for fmus/ and ssp/ (default REPO/build)")
+                                 description="Build every FMU into OUT/fmus/<name>.fmu, then pack every "
+                                             "scenario into OUT/ssp/<name>.ssp, from the sources installed "
+                                             "with the package (or a checkout's, --repo).")
+    parser.add_argument("--repo", type=Path, help="build from this checkout's fmus/ and ssp/ instead")
+    parser.add_argument("--out", type=Path, default=Path("build"),
+                        help="output folder for fmus/ and ssp/ (default ./build)")
     parser.set_defaults(handler=_build)
 
 
 def _build(arguments: argparse.Namespace) -> int:
     from master.pack import pack_scenarios
 
-    from .build import build_fmus
-    repo = arguments.repo.resolve()
-    out = arguments.out.resolve() if arguments.out else repo / "build"
-    fmus = build_fmus(repo, out / "fmus")  # BuildError is a MasterError: exit 2
-    packed = pack_scenarios(repo / "ssp", out / "fmus", out / "ssp")
+    from .build import Sources, build_fmus
+    sources = Sources.of_repository(arguments.repo.resolve()) if arguments.repo else Sources.installed()
+    out = arguments.out.resolve()
+    fmus = build_fmus(sources, out / "fmus")  # BuildError is a MasterError: exit 2
+    packed = pack_scenarios(sources.scenarios, out / "fmus", out / "ssp")
     for path in [*fmus, *packed]:
         print(path)
     return EXIT_OK

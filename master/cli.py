@@ -4,8 +4,10 @@ extensions (master.extensions; this project's: build, report, map, findings).
 Exit codes: 0 the run reached its stop time (or the command succeeded); 2 bad input or usage;
 3 an FMU stopped the run (results kept); 4 an observer stopped the run (e.g. divergence
 detected; results kept); 128 + the signal's number when SIGINT (130) or SIGTERM (143)
-interrupted it (results kept); 1 anything else. Failures print one line on stderr; --debug
-adds the traceback.
+interrupted it (results kept); 141 when the reader of the output went away; 1 anything else.
+An error of the operating system on a path of the user's (a missing or unwritable folder, a
+full disk) is bad input: 2, with the path and what is wrong. Failures print one line on
+stderr; --debug adds the traceback.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from .errors import MasterError
 
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_STOPPED_BY_FMU, EXIT_STOPPED_BY_OBSERVER = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED = 128 + signal.SIGINT
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE
 RESULTS_FILE = "results.csv"
 
 
@@ -55,10 +58,23 @@ def _command(argv: list[str] | None) -> int:
             return arguments.handler(arguments)
     except MasterError as error:
         return _fail(debug, error, EXIT_BAD_INPUT)
+    except BrokenPipeError:  # the reader of stdout went away (`| head`): nothing left to say
+        return EXIT_BROKEN_PIPE
+    except OSError as error:  # a folder or file of the user's: missing, unwritable, a full disk
+        return _fail(debug, OsProblem(error), EXIT_BAD_INPUT)
     except KeyboardInterrupt as error:
         return _fail(debug, error, EXIT_INTERRUPTED)
     except Exception as error:  # the CLI edge: every other failure still ends in one line
         return _fail(debug, error, EXIT_FAILURE)
+
+
+class OsProblem(MasterError):
+    """An OSError as the user reads it: the path, then what is wrong with it."""
+
+    def __init__(self, error: OSError):
+        path = error.filename if error.filename is not None else "(no path)"
+        target = f" -> {error.filename2}" if error.filename2 is not None else ""
+        super().__init__(f"{path}{target}: {(error.strerror or str(error)).lower()}")
 
 
 def _fail(debug: bool, error: BaseException, code: int) -> int:
@@ -109,9 +125,11 @@ def _parser(extensions) -> argparse.ArgumentParser:
     add_scenario_options(validate_parser)
     validate_parser.set_defaults(handler=_validate)
 
-    info_parser = commands.add_parser("info", parents=[common], help="describe a scenario",
-                                      description="Print components, connections, parameters, experiment.")
-    info_parser.add_argument("scenario", type=Path, help=".ssp archive or unpacked folder")
+    info_parser = commands.add_parser("info", parents=[common], help="describe a scenario or an FMU",
+                                      description="Print a scenario's components (with each FMU's version "
+                                                  "and build), connections, parameters and experiment, or "
+                                                  "what an FMU says of itself.")
+    info_parser.add_argument("scenario", type=Path, help=".ssp archive, unpacked folder or .fmu")
     info_parser.set_defaults(handler=_info)
     for extension in extensions:
         if extension.add_commands:
@@ -195,13 +213,21 @@ def _validate(arguments: argparse.Namespace) -> int:
 
 
 def _info(arguments: argparse.Namespace) -> int:
+    from .fmus import fmu_identity
     from .plan import read_scenario
     with tempfile.TemporaryDirectory(prefix="master-") as workdir:
+        if arguments.scenario.suffix == ".fmu" and arguments.scenario.is_file():
+            for line in fmu_identity(arguments.scenario, arguments.scenario.name, Path(workdir)):
+                print(line)
+            return EXIT_OK
         description = read_scenario(arguments.scenario, Path(workdir))
-    print(f"system {description.name}")
-    print("components:")
-    for component in description.components:
-        print(f"  {component.name}: {component.source} ({len(component.connectors)} connectors)")
+        print(f"system {description.name}")
+        print("components:")
+        for index, component in enumerate(description.components):
+            print(f"  {component.name}: {component.source} ({len(component.connectors)} connectors)")
+            if component.fmu_path.is_file():
+                for line in fmu_identity(component.fmu_path, component.source, Path(workdir) / f"fmu{index}"):
+                    print(f"    {line}")
     print("connections:")
     for connection in description.connections:
         transform = "" if (connection.factor, connection.offset) == (1.0, 0.0) else \

@@ -63,3 +63,18 @@ def _variables(model) -> dict[str, Variable]:
                              causality=v.causality, variability=v.variability,
                              feedthrough=feedthrough.get(v.name, False), start=v.start)
             for v in model.modelVariables}
+
+
+def fmu_identity(fmu_path: Path, source: str, destination: Path) -> list[str]:
+    """Which FMU this is, as "key: value" lines from its modelDescription.xml: model name,
+    FMI version, version, generation tool, GUID, and each vendor annotation's tool with the
+    attributes of its elements (a build digest, for example)."""
+    unpack_archive(fmu_path, destination)
+    root = read_xml(destination / "modelDescription.xml", f"{source}!modelDescription.xml")
+    lines = [f"{key}: {root.get(attribute)}" for key, attribute in (
+        ("model", "modelName"), ("FMI", "fmiVersion"), ("version", "version"),
+        ("generation tool", "generationTool"), ("GUID", "guid")) if root.get(attribute) is not None]
+    for tool in root.iterfind("VendorAnnotations/Tool"):
+        details = ", ".join(f"{element.tag} {key}={value}" for element in tool for key, value in element.attrib.items())
+        lines.append(f"annotation {tool.get('name')}: {details or '(no attributes)'}")
+    return lines

@@ -24,6 +24,7 @@ It is the only module of ``fsr`` that knows FMI; the model modules never import 
 """
 from __future__ import annotations
 
+import uuid
 from dataclasses import fields
 from xml.etree.ElementTree import Element, SubElement
 
@@ -173,6 +174,7 @@ class ArraySlave(Fmi2Slave):
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options=None):
         root = super().to_xml(model_options or {})
+        _identify_build(root)
         structure = root.find("ModelStructure")
         for child in list(structure):
             structure.remove(child)
@@ -184,6 +186,26 @@ class ArraySlave(Fmi2Slave):
             _unknowns(SubElement(structure, "Outputs"), outputs, dependencies)
             _unknowns(SubElement(structure, "InitialUnknowns"), outputs, dependencies)
         return root
+
+
+def _identify_build(root: Element) -> None:
+    """Say which build this is, when `master build` staged the package (its module _build):
+    version and generationTool, the digest of the sources in a vendor annotation, and a GUID
+    that is a function of the digest (the same sources give the same GUID)."""
+    try:
+        from . import _build
+    except ImportError:  # the package as it is in the source tree: pythonfmu's own identity
+        return
+    root.set("version", _build.VERSION)
+    root.set("generationTool", f"{_build.TOOL} {_build.VERSION} with {root.get('generationTool', 'PythonFMU')}")
+    root.set("guid", "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"urn:{_build.TOOL}:{root.get('modelName')}:"
+                                                            f"{_build.DIGEST}")) + "}")
+    annotations = root.find("VendorAnnotations")
+    if annotations is None:
+        annotations = Element("VendorAnnotations")
+        root.insert(list(root).index(root.find("ModelVariables")), annotations)
+    tool = SubElement(annotations, "Tool", attrib={"name": _build.TOOL})
+    SubElement(tool, "Build", attrib={"version": _build.VERSION, "digest": _build.DIGEST})
 
 
 def _unknowns(parent: Element, indices: list[int], dependencies: str) -> None:

@@ -13,6 +13,7 @@ import pytest
 from fmpy.validation import validate_fmu
 from lxml import etree
 
+import master
 from fsr_cosim.build import SHARED_IMPORT, fmu_sources, package_name, repository_root
 from master.cli import main
 from master.ssp import SSD_NAME
@@ -130,3 +131,30 @@ def test_each_fmu_imports_the_shared_package_under_the_name_of_its_sources(built
     changed = shutil.copytree(REPO / "fmus" / "fsr", tmp_path / "fsr", ignore=shutil.ignore_patterns("__pycache__"))
     (changed / "filters.py").write_text((changed / "filters.py").read_text() + "\n# another build\n")
     assert package_name(changed) != package
+
+
+def test_the_same_sources_give_the_same_guid_and_others_another(built, tmp_path):
+    """The GUID is a function of the sources' digest: a build of the same sources anywhere
+    gives the same one, a build of changed sources another (version and digest stated)."""
+    def identity(fmu: Path) -> tuple[str, str]:
+        with zipfile.ZipFile(fmu) as archive:
+            root = etree.fromstring(archive.read("modelDescription.xml"))
+        build = root.find("VendorAnnotations/Tool[@name='fsr-cosim']/Build")
+        assert root.get("version") == build.get("version") == master.__version__
+        return root.get("guid"), build.get("digest")
+    repo = repo_with(tmp_path / "same", "target")
+    done = master_command("build", "--repo", str(repo), "--out", str(tmp_path / "same" / "out"), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert identity(tmp_path / "same" / "out" / "fmus" / "target.fmu") == identity(built / "fmus" / "target.fmu")
+    other = repo_with(tmp_path / "other", "target")
+    (other / "fmus" / "fsr" / "filters.py").write_text((other / "fmus" / "fsr" / "filters.py").read_text() + "\n# changed\n")
+    done = master_command("build", "--repo", str(other), "--out", str(tmp_path / "other" / "out"), cwd=tmp_path)
+    guid, digest = identity(tmp_path / "other" / "out" / "fmus" / "target.fmu")
+    assert guid != identity(built / "fmus" / "target.fmu")[0] and digest == package_name(other / "fmus" / "fsr")[4:]
+
+
+def test_master_build_from_any_folder_takes_the_installed_sources(tmp_path):
+    done = master_command("build", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert {p.name for p in (tmp_path / "build" / "fmus").glob("*.fmu")} == {f"{n}.fmu" for n in fmu_sources(REPO / "fmus")}
+    assert (tmp_path / "build" / "ssp" / "docking_case2.ssp").is_file()

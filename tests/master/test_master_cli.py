@@ -96,3 +96,19 @@ def test_pack_scenarios_from_folders_and_built_fmus(kit, chain, fmu_dir, tmp_pat
     assert packed == [tmp_path / "build" / "ssp" / "chain.ssp"]
     done = master_command("validate", str(packed[0]), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize("out", ["/etc/passwd/x", "/proc/forbidden"])
+def test_an_os_error_on_the_users_path_is_bad_input_in_one_line(archive, tmp_path, out):
+    done = master_command("run", str(archive), "--out", out, "--quiet", cwd=tmp_path)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr and "Errno" not in done.stderr
+    assert done.stderr.startswith(f"master: {out}")
+
+
+def test_info_of_an_fmu_says_what_it_is(built_fmus, tmp_path):
+    done = master_command("info", str(built_fmus["plant"]), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert f"version: {master.__version__}" in done.stdout
+    assert f"generation tool: fsr-cosim {master.__version__} with PythonFMU" in done.stdout
+    assert "annotation fsr-cosim: Build version=" in done.stdout and "digest=" in done.stdout
