@@ -1,30 +1,76 @@
 """Time integration of the plant, Eq. (19), over one communication step with F held.
 
-The classical fourth-order Runge-Kutta scheme on x = (q, qd), with a fixed internal step that
-divides the communication step T: n = ceil(T / h_max) substeps of T / n. The elastic modes
-reach about 805 rad/s (free-floating, Eq. 67 configuration), so RK4 is stable for
-h < 2.8 / 805 = 3.5 ms, and its amplitude error per step, (w h)^6 / 144, stays below 1e-6
-for w h < 0.24, i.e. h <= 3e-4 s: that is why DEFAULT_H_MAX is 2.5e-4 s (four substeps at
-T = 1 ms). Energy conservation to 1e-8 over 2 s needs h of about 2e-5 s (see tests).
+The scheme is the explicit Runge-Kutta pair of Dormand and Prince of order 8 with embedded
+estimates of orders 5 and 3 (DOP853; Hairer, Norsett and Wanner, Solving Ordinary
+Differential Equations I, 2nd ed., Sec. II.10), twelve evaluations of Eq. (19) a step, on
+x = (q, qd): k_i = f(x + h sum_j a_ij k_j), x_new = x + h sum_i b_i k_i. Its coefficients
+are scipy's (`scipy.integrate._ivp.dop853_coefficients`, the published tableau, `DP8`; the
+tests check its order conditions).
+
+Why order 8: the elastic modes reach about 815 rad/s (free-floating, Eq. 67 configuration),
+and what limits the accuracy is the phase error of that mode, which accumulates over the
+run: on x' = i w x one step of the scheme is off by |R(i w h) - exp(i w h)| (R: the
+stability polynomial), 2e-11 at w h = 0.41 (h = 0.5 ms) against 2.9e-6 for classical RK4 at
+w h = 0.2 (h = 0.25 ms). Over 0.5 s that is 2e-8 of the mode's amplitude against 6e-3: with
+that mode's station rates near 100 m/s (Eq. 67 sets xi = 0.01 on every function), RK4
+misses them by 0.05-0.2 m/s; this scheme by 1e-6 m/s.
+
+Without a tolerance, the steps are fixed: n = ceil(T / h_max) equal steps of T / n, at most
+DEFAULT_H_MAX = 0.5 ms (two steps, 24 evaluations, at T = 1 ms). With a tolerance
+(`StepControl`, the FMI tolerance of fmi2SetupExperiment), the step is chosen by the
+embedded error estimate, at most h_max, the communication step split into equal parts no
+longer than the step the control proposes.
 
 One configuration at a time (the FMU's case), the steps run in the compiled kernel of
-`fsr.native` when `master build` has built it (15 times faster, same arithmetic to rounding);
-batches of configurations, or no kernel, run in numpy.
+`fsr.native` when `master build` has built it (same arithmetic to rounding); batches of
+configurations, or no kernel, run in numpy.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
+from scipy.integrate._ivp import dop853_coefficients as _dop853
 
 from . import native
 from .robot import N_Q, N_RIGID, XI, Robot
 
-DEFAULT_H_MAX = 2.5e-4  # [s]
-#: RK4 (Butcher tableau): stage i + 1 is evaluated at x + _RK4_NODES[i] h slope_i; the step
-#: is x + h / 6 (_RK4_WEIGHTS . slopes)
-_RK4_NODES = (0.5, 0.5, 1.0, None)
-_RK4_WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0])
+DEFAULT_H_MAX = 5e-4  # [s]
+
+
+@dataclass(frozen=True)
+class ButcherTableau:
+    """An explicit Runge-Kutta pair with s stages: stage i is evaluated at
+    x + h sum_j a[i, j] k_j (a (s, s), strictly lower triangular), the step is
+    x + h b . k (b (s,)), and h e5 . k, h e3 . k (e5, e3 (s,)) are its differences to the
+    embedded fifth- and third-order results."""
+
+    a: np.ndarray
+    b: np.ndarray
+    e5: np.ndarray
+    e3: np.ndarray
+
+    @property
+    def stages(self) -> int:
+        return len(self.b)
+
+
+def _frozen(values) -> np.ndarray:
+    array = np.array(values, dtype=float)
+    array.setflags(write=False)
+    return array
+
+
+#: the Dormand-Prince 8(5,3) tableau, its twelve stages (the thirteenth weight of its
+#: error estimates, on f(x_new), is zero)
+DP8 = ButcherTableau(a=_frozen(_dop853.A[:_dop853.N_STAGES, :_dop853.N_STAGES]), b=_frozen(_dop853.B),
+                     e5=_frozen(_dop853.E5[:_dop853.N_STAGES]), e3=_frozen(_dop853.E3[:_dop853.N_STAGES]))
+#: step-size control (Hairer et al., Sec. II.4): h_new = h min(GROWTH, max(SHRINK,
+#: SAFETY err^(-1/8))), no growth right after a rejected step
+SAFETY, SHRINK, GROWTH = 0.9, 0.2, 6.0
+#: a step the control would shorten below this fraction of h_max cannot be taken
+SMALLEST_STEP = 1e-8
 
 
 class NonFiniteStateError(ArithmeticError):
@@ -32,6 +78,36 @@ class NonFiniteStateError(ArithmeticError):
     in the FMI log category `log_category`."""
 
     log_category = "divergence"
+
+
+class StepSizeError(ArithmeticError):
+    """The step-size control found no step long enough that meets the tolerance."""
+
+
+@dataclass
+class StepControl:
+    """Step-size control of `PlantModel.advance` to a tolerance (the FMI tolerance of
+    fmi2SetupExperiment), relative and absolute at once: a step is accepted when the
+    embedded estimate, in the RMS norm of its components each divided by
+    tolerance (1 + max(|x_i|, |x_new_i|)) (units of q, qd), is at most 1.
+    h: the step [s] the control proposes for the next step (None: start at h_max); kept
+    from one communication step to the next."""
+
+    tolerance: float
+    h: float | None = None
+
+    def __post_init__(self):
+        if not (math.isfinite(self.tolerance) and self.tolerance > 0.0):
+            raise ValueError(f"tolerance = {self.tolerance!r}: must be a finite number > 0")
+
+    def error(self, x: np.ndarray, x_new: np.ndarray, e5: np.ndarray, e3: np.ndarray) -> float:
+        """The scaled error of a step from x to x_new (2, ..., 16) whose fifth- and
+        third-order differences are e5, e3 (same shape): DOP853's combination
+        |e5|^2 / sqrt(|e5|^2 + 0.01 |e3|^2) of the RMS norms, which is O(h^8)."""
+        scale = self.tolerance * (1.0 + np.maximum(np.abs(x), np.abs(x_new)))
+        e5_squared = np.mean(np.square(e5 / scale))
+        e3_squared = np.mean(np.square(e3 / scale))
+        return 0.0 if e5_squared == 0.0 else float(e5_squared / math.sqrt(e5_squared + 0.01 * e3_squared))
 
 
 class PlantModel:
@@ -51,7 +127,7 @@ class PlantModel:
         self.robot = robot
         self.rigid = rigid
         self.damping = damping
-        self.kernel = None if compiled is False else native.load(robot, rigid, damping)
+        self.kernel = None if compiled is False else native.load(robot, DP8, rigid, damping)
         if compiled and self.kernel is None:
             raise ValueError("the compiled kernel is not built (run `master build`) or is out of date")
         self._readings_map = _readings_map(robot)
@@ -83,38 +159,87 @@ class PlantModel:
             return self.kernel.energy(q, qd)
         return self.robot.energy(q, qd)
 
-    def rk4_step(self, x: np.ndarray, F: np.ndarray, h: float, qdd: np.ndarray | None = None):
-        """One classical RK4 step of length h [s] on the state x = [q, qd] (2, ..., 16) ->
-        (2, ..., 16). qdd: the acceleration at x under F when the caller already has it."""
-        slopes = np.empty((4,) + x.shape)  # [qd, qdd] (2, ..., 16) at the four stages
-        stage = x
-        for slope, node in zip(slopes, _RK4_NODES):
-            slope[0] = stage[1]
-            slope[1] = self.acceleration(stage[0], stage[1], F) if qdd is None else qdd
-            qdd = None
-            if node:
-                stage = x + (node * h) * slope
-        return x + (h / 6.0) * (_RK4_WEIGHTS @ slopes.reshape(4, -1)).reshape(x.shape)
+    def step(self, x: np.ndarray, F: np.ndarray, h: float, qdd: np.ndarray | None = None,
+             estimate: bool = False):
+        """One step of length h [s] of the DOP853 scheme on the state x = [q, qd] (2, ..., 16)
+        -> x_new (2, ..., 16); with estimate, (x_new, e5, e3): also the differences to the
+        embedded fifth- and third-order results (2, ..., 16). qdd: the acceleration at x
+        under F when the caller already has it (the first stage)."""
+        k = np.empty((DP8.stages,) + x.shape)  # [qd, qdd] (2, ..., 16) at the twelve stages
+        k[0, 0] = x[1]
+        k[0, 1] = self.acceleration(x[0], x[1], F) if qdd is None else qdd
+        for i in range(1, DP8.stages):
+            stage = x + h * np.tensordot(DP8.a[i, :i], k[:i], 1)
+            k[i, 0] = stage[1]
+            k[i, 1] = self.acceleration(stage[0], stage[1], F)
+        x_new = x + h * np.tensordot(DP8.b, k, 1)
+        if not estimate:
+            return x_new
+        return x_new, h * np.tensordot(DP8.e5, k, 1), h * np.tensordot(DP8.e3, k, 1)
 
-    def advance(self, q, qd, F, T: float, h_max: float = DEFAULT_H_MAX, qdd=None):
-        """Integrate over [0, T] [s] with F held, in ceil(T / h_max) equal substeps; q, qd
-        (..., 16). qdd: the acceleration at (q, qd) under F when known (saves one evaluation).
-        Returns (q, qd). Raises NonFiniteStateError when the state stops being finite."""
+    def advance(self, q, qd, F, T: float, h_max: float = DEFAULT_H_MAX, qdd=None,
+                control: StepControl | None = None):
+        """Integrate over [0, T] [s] with F held; q, qd (..., 16). Without control, in
+        ceil(T / h_max) equal steps; with it, in steps chosen to its tolerance, at most h_max
+        [s]. qdd: the acceleration at (q, qd) under F when known (saves one evaluation).
+        Returns (q, qd). Raises NonFiniteStateError when the state stops being finite,
+        StepSizeError when the control finds no step it can take."""
         n = substeps(T, h_max)
+        if control is not None:
+            return self._advance_controlled(q, qd, F, T, h_max, qdd, control)
         if self.kernel is not None and np.ndim(q) == np.ndim(qd) == np.ndim(F) == 1:
             q, qd, code = self.kernel.advance(q, qd, F, T, n, qdd)
             _raise_for(code)
             return q, qd
         h = T / n
-        if np.shape(q) != np.shape(qd):
-            q, qd = np.broadcast_arrays(q, qd)
-        x = np.array([q, qd], dtype=float)
+        x = np.array(np.broadcast_arrays(q, qd), dtype=float)
         with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
             for i in range(n):
-                x = self.rk4_step(x, F, h, qdd if i == 0 else None)
+                x = self.step(x, F, h, qdd if i == 0 else None)
         if not np.all(np.isfinite(x)):
             raise NonFiniteStateError("the state is no longer finite")
         return x[0], x[1]
+
+    def _advance_controlled(self, q, qd, F, T: float, h_max: float, qdd, control: StepControl):
+        """`advance` with step-size control: what remains of [0, T] is split into the fewest
+        equal steps no longer than the proposed step; a step whose scaled error exceeds 1 is
+        taken again shorter, an accepted one sets the next proposal (at most h_max). The last
+        step is what remains, so the integration ends at T itself."""
+        x = np.array(np.broadcast_arrays(q, qd), dtype=float)
+        remaining, proposal, may_grow = T, min(control.h or h_max, h_max), True
+        while True:
+            n = substeps(remaining, proposal)
+            h = remaining / n
+            if qdd is None:
+                qdd = self.acceleration(x[0], x[1], F)
+            x_new, e5, e3 = self._estimated_step(x, F, h, qdd)
+            error = control.error(x, x_new, e5, e3)
+            factor = GROWTH if error == 0.0 else min(GROWTH, max(SHRINK, SAFETY * error ** -0.125))
+            if error <= 1.0:
+                x, qdd = x_new, None
+                proposal = min(h_max, h * (factor if may_grow else min(factor, 1.0)))
+                may_grow = True
+                if n == 1:
+                    control.h = proposal
+                    return x[0], x[1]
+                remaining -= h
+            else:
+                proposal, may_grow = h * factor, False
+                if proposal < SMALLEST_STEP * h_max:
+                    raise StepSizeError(f"the tolerance {control.tolerance:g} needs a step shorter than "
+                                        f"{SMALLEST_STEP * h_max:.3g} s, {T - remaining:.9g} s into the step")
+
+    def _estimated_step(self, x: np.ndarray, F, h: float, qdd: np.ndarray):
+        """`step` with its error estimate, on the kernel for one configuration; checked finite."""
+        if self.kernel is not None and x.ndim == 2 and np.ndim(F) == 1:
+            q, qd, e5, e3, code = self.kernel.estimated_step(x[0], x[1], F, h, qdd)
+            _raise_for(code)
+            return np.array([q, qd]), e5, e3
+        with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
+            x_new, e5, e3 = self.step(x, F, h, qdd, estimate=True)
+        if not np.all(np.isfinite(x_new)):
+            raise NonFiniteStateError("the state is no longer finite")
+        return x_new, e5, e3
 
     def initial_state(self, q0: np.ndarray, qd0: np.ndarray):
         """The state the integration starts from: in rigid mode xi = xi' = 0."""

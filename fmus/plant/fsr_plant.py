@@ -1,10 +1,12 @@
 """The plant FMU: the flexible space robot's nonlinear dynamics, Eq. (19), integrated inside
-each doStep by `fsr.plant` (RK4, internal step dividing the communication step).
+each doStep by `fsr.plant` (the Dormand-Prince 8(5,3) pair): without a tolerance in
+fmi2SetupExperiment, in fixed internal steps of at most h_max that divide the communication
+step; with one, in steps chosen by the pair's error estimate to that tolerance, at most h_max.
 
 Outputs after doStep(t_k, T) are the state at t_k+1; none depends on an input (no direct
 feedthrough). qdd is the acceleration at that state under the input held over the step; when
-the next step's input is the same, it is that step's first RK4 stage (16 evaluations of
-Eq. (19) per step of 1 ms instead of 17).
+the next step's input is the same, it is that step's first stage (24 evaluations of Eq. (19)
+per step of 1 ms at the default h_max instead of 25).
 """
 import math
 
@@ -12,7 +14,7 @@ import numpy as np
 from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
-from fsr.plant import DEFAULT_H_MAX, NonFiniteStateError, PlantModel
+from fsr.plant import DEFAULT_H_MAX, NonFiniteStateError, PlantModel, StepControl
 from fsr.robot import N_Q, paper_initial_state
 
 PARAMETER = Fmi2Causality.parameter
@@ -25,7 +27,7 @@ class Plant(ArraySlave):
     """Flexible space robot (rigid base, two flexible arms, rigid end effector)."""
 
     FEEDTHROUGH = False
-    description = "Planar flexible space robot, Eq. (19), RK4 inside each step"
+    description = "Planar flexible space robot, Eq. (19), Dormand-Prince 8(5,3) inside each step"
     author = "fsr-cosim"
 
     def __init__(self, **kwargs):
@@ -34,8 +36,8 @@ class Plant(ArraySlave):
         q0, qd0 = paper_initial_state()
         self.q0 = self.real_vector("q0", N_Q, PARAMETER, f"initial q, Eq. (67): {Q_UNITS}", start=q0)
         self.qd0 = self.real_vector("qd0", N_Q, PARAMETER, "initial qd [m/s, rad/s, 1/s]", start=qd0)
-        self.h_max = self.real_scalar("h_max", PARAMETER, "largest internal RK4 step [s]; the step used "
-                                      "divides the communication step", start=DEFAULT_H_MAX)
+        self.h_max = self.real_scalar("h_max", PARAMETER, "largest internal step [s]; without a tolerance "
+                                      "the step used divides the communication step", start=DEFAULT_H_MAX)
         self.damping = self.real_scalar("damping", PARAMETER, "stiffness-proportional structural damping "
                                         "coefficient [s] (0: none)", start=0.0)
         self.integer_parameter("rigid", 0, "1 freezes the elastic coordinates at zero")
@@ -54,7 +56,12 @@ class Plant(ArraySlave):
         self.w2d = self.real_vector("w2d", 5, OUTPUT, "sensor reading rates of arm 2 [m/s]")
         self.energy = self.real_scalar("energy", OUTPUT, "mechanical energy T + V [J]")
         self.model = None
+        self.tolerance = None  # of fmi2SetupExperiment, when the tool gives one
+        self.control = None  # the step-size control to that tolerance
         self._F_of_qdd = b""  # the bytes of the F under which the published qdd was computed
+
+    def setup_experiment(self, start_time, stop_time, tolerance):
+        self.tolerance = tolerance
 
     def initialise(self):
         if self.rigid not in (0, 1):
@@ -63,6 +70,7 @@ class Plant(ArraySlave):
             raise ValueError(f"h_max = {self.h_max[0]}: must be finite and > 0")
         if not (np.all(np.isfinite(self.q0)) and np.all(np.isfinite(self.qd0))):
             raise ValueError("q0 and qd0 must be finite")
+        self.control = None if self.tolerance is None else StepControl(float(self.tolerance))
         robot = self.robot()
         self.model = PlantModel(robot, rigid=bool(self.rigid), damping=float(self.damping[0]))
         self._publish(*self.model.initial_state(self.q0, self.qd0))
@@ -72,9 +80,9 @@ class Plant(ArraySlave):
             raise ValueError("the input F is not finite")
         F = self.F.copy()
         # qdd was published for the current state under the F of the last step: when F is
-        # bit for bit the same, it is the first RK4 stage of this step
+        # bit for bit the same, it is the first stage of this step
         known = self.qdd if F.tobytes() == self._F_of_qdd else None
-        q, qd = self.model.advance(self.q, self.qd, F, step_size, self.h_max[0], known)
+        q, qd = self.model.advance(self.q, self.qd, F, step_size, self.h_max[0], known, self.control)
         self._publish(q, qd)
 
     def _publish(self, q, qd):

@@ -1,25 +1,31 @@
-"""The plant's compiled kernel: Eq. (19) and its RK4 steps in C, generated from robot.py.
+"""The plant's compiled kernel: Eq. (19) and its Runge-Kutta steps in C, generated from robot.py.
 
 Python spends about 19 us on one evaluation of qdd (16,) (numpy's per-call cost and float
-arithmetic), so a 1 ms sample at the accuracy-driven internal step (16 evaluations) costs
-0.3 ms. The kernel does the same arithmetic in C (about 3 us per evaluation) without a second
+arithmetic), so a 1 ms sample at the accuracy-driven internal step (24 evaluations) would
+cost 0.5 ms. The kernel does the same arithmetic in C (about 1.5 us per evaluation) without a second
 copy of the model: the scalar formulas of robot.py (`Robot._pose_from`, `_mass_coefficients`,
 `_velocity_coefficients_from`, Eqs. R3-R7) are traced, operation by operation, into C
 statements (`scalar_source`), and every table (modal functionals, the mass-entry map of R5,
-M_0, the load map of R8) is the numpy model's own, copied into the kernel's `fsr_model`.
-`kernel.c` adds only the vector glue. A change to robot.py changes the generated source and
+M_0, the load map of R8, the scheme's Butcher tableau) is the numpy model's own, copied into
+the kernel's `fsr_model`. `kernel.c` adds only the vector glue. A change to robot.py changes the generated source and
 its digest; a library whose digest differs from the current source is not used.
 
 `build_kernel(folder)` writes the generated header and compiles `libfsr_kernel.so` with the C
 compiler (`cc`, or $CC) into `folder` (default: beside this file, so that every FMU carrying
 the `fsr` package carries the kernel); `load(robot, ...)` returns a `NativeDynamics` when a
 current library is there, else None (the numpy model is used: same results to rounding).
+A library that is there but cannot be used (corrupt, foreign, from other sources, of
+another layout of `fsr_model`) is logged once, as a warning of the logger "fsr.native", and
+the numpy model is used: logging rather than `warnings`, because nothing in the calling
+code is to be changed (the remedy is `master build`), and because a host that embeds the
+FMU routes Python's logging where it wants it.
 """
 from __future__ import annotations
 
 import ctypes
 import functools
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
@@ -36,8 +42,11 @@ HEADER = "scalar_generated.h"
 #: the robot constants the traced formulas read, in the order of fsr_model.parameters
 PARAMETER_GROUPS = ("_lengths", "_body_masses", "_body_moments", "_outboard_masses", "_outboard_moments")
 N_VELOCITY_COEFFICIENTS = 20
-#: return codes of fsr_acceleration / fsr_advance (kernel.c)
+#: return codes of fsr_acceleration / fsr_advance / fsr_estimated_step (kernel.c)
 OK, NOT_DEFINITE, NOT_FINITE = 0, 1, 2
+#: stages of the explicit Runge-Kutta scheme (N_STAGES of kernel.c)
+N_STAGES = 12
+LOG = logging.getLogger(__name__)
 
 
 class KernelBuildError(RuntimeError):
@@ -164,13 +173,24 @@ def _library(path: Path) -> ctypes.CDLL | None:
 
 @functools.cache
 def _open(path: Path) -> ctypes.CDLL | None:
-    library = ctypes.CDLL(str(path))
-    library.fsr_kernel_digest.restype = ctypes.c_char_p
-    if library.fsr_kernel_digest().decode() != source_digest():
+    """The library at path, verified, or None with one logged warning saying why."""
+    try:
+        library = ctypes.CDLL(str(path))
+        library.fsr_kernel_digest.restype = ctypes.c_char_p
+        digest = library.fsr_kernel_digest().decode()
+        size = library.fsr_model_size()
+    except (OSError, AttributeError, UnicodeDecodeError) as error:  # not loadable, or not this kernel
+        LOG.warning("the plant's compiled kernel %s cannot be used (%s): the numpy model is used "
+                    "instead (run `master build`)", path, error)
+        return None
+    if digest != source_digest() or size != ctypes.sizeof(_Model):
+        LOG.warning("the plant's compiled kernel %s was built from other sources: the numpy model "
+                    "is used instead (run `master build`)", path)
         return None
     pointer = ctypes.c_void_p
     library.fsr_acceleration.argtypes = [pointer] * 5
     library.fsr_advance.argtypes = [pointer] * 4 + [ctypes.c_double, ctypes.c_int, pointer]
+    library.fsr_estimated_step.argtypes = [pointer] * 4 + [ctypes.c_double] + [pointer] * 5
     library.fsr_inverse_dynamics.argtypes = [pointer] * 5
     library.fsr_energy.argtypes = [pointer] * 3
     library.fsr_energy.restype = ctypes.c_double
@@ -188,6 +208,10 @@ class _Model(ctypes.Structure):
                 ("mass_scale", ctypes.c_double * (N_Q * N_Q)),
                 ("load_map", ctypes.c_double * ((N_VELOCITY_COEFFICIENTS + N_Q + N_ELASTIC) * N_Q)),
                 ("stiffness", ctypes.c_double * (N_ELASTIC * N_ELASTIC)),
+                ("tableau", ctypes.c_double * (N_STAGES * N_STAGES)),
+                ("weights", ctypes.c_double * N_STAGES),
+                ("error5", ctypes.c_double * N_STAGES),
+                ("error3", ctypes.c_double * N_STAGES),
                 ("mass_coefficient", ctypes.c_int * (N_Q * N_Q)),
                 ("damping", ctypes.c_double),
                 ("rigid", ctypes.c_int)]
@@ -198,10 +222,11 @@ def _fill(field, values) -> None:
 
 
 class NativeDynamics:
-    """qdd, inverse dynamics, energy and RK4 steps of one robot (rigid or not, with its damping) by the kernel, for one
+    """qdd, inverse dynamics, energy and the Runge-Kutta steps of `tableau` (fsr.plant.ButcherTableau,
+    N_STAGES stages) of one robot (rigid or not, with its damping) by the kernel, for one
     configuration at a time (16,). Results equal the numpy model's to rounding."""
 
-    def __init__(self, library: ctypes.CDLL, robot: Robot, rigid: bool, damping: float):
+    def __init__(self, library: ctypes.CDLL, robot: Robot, tableau, rigid: bool, damping: float):
         self._library = library
         self._model = model = _Model()
         _fill(model.parameters, [getattr(robot, group) for group in PARAMETER_GROUPS])
@@ -211,10 +236,14 @@ class NativeDynamics:
         _fill(model.mass_scale, robot._mass_entry_scale)
         _fill(model.load_map, robot._load_map)
         _fill(model.stiffness, robot.K[N_RIGID:, N_RIGID:])
+        _fill(model.tableau, tableau.a)
+        _fill(model.weights, tableau.b)
+        _fill(model.error5, tableau.e5)
+        _fill(model.error3, tableau.e3)
         _fill(model.mass_coefficient, robot._mass_entry_coefficient)
         model.damping, model.rigid = damping, int(rigid)
-        self._buffers = np.zeros((4, N_Q))  # q, qd, F, qdd
-        self._address = [self._buffers[i].ctypes.data for i in range(4)]
+        self._buffers = np.zeros((10, N_Q))  # q, qd, F, qdd, q_new, qd_new, e5 (2 rows), e3 (2 rows)
+        self._address = [self._buffers[i].ctypes.data for i in (0, 1, 2, 3, 4, 5, 6, 8)]
         self._model_address = ctypes.addressof(model)
 
     def acceleration(self, q, qd, F) -> tuple[np.ndarray, int]:
@@ -237,7 +266,7 @@ class NativeDynamics:
         return self._library.fsr_energy(self._model_address, *self._address[:2])
 
     def advance(self, q, qd, F, T: float, n: int, qdd=None) -> tuple[np.ndarray, np.ndarray, int]:
-        """n RK4 steps of T / n [s] from (q, qd) with F held; qdd: the acceleration at the
+        """n steps of T / n [s] from (q, qd) with F held; qdd: the acceleration at the
         start when known. -> q, qd (16,) and the return code (see `acceleration`)."""
         self._buffers[:3] = q, qd, F
         first = None
@@ -248,8 +277,20 @@ class NativeDynamics:
         return self._buffers[0].copy(), self._buffers[1].copy(), code
 
 
-def load(robot: Robot, rigid: bool = False, damping: float = 0.0, folder: Path = HERE) -> NativeDynamics | None:
-    """The kernel for this robot when a current library is in folder, else None."""
+    def estimated_step(self, q, qd, F, h: float, qdd):
+        """One step of h [s] from (q, qd) (16,), whose acceleration under F is qdd -> q_new,
+        qd_new (16,), the differences e5, e3 (2, 16) to the embedded results ([q, qd] parts)
+        and the return code (see `acceleration`), as fsr.plant.PlantModel.step with estimate."""
+        self._buffers[:4] = q, qd, F, qdd
+        code = self._library.fsr_estimated_step(self._model_address, *self._address[:3], h, *self._address[3:])
+        new = self._buffers[4:].copy()
+        return new[0], new[1], new[2:4], new[4:6], code
+
+
+def load(robot: Robot, tableau, rigid: bool = False, damping: float = 0.0,
+         folder: Path = HERE) -> NativeDynamics | None:
+    """The kernel for this robot and scheme (fsr.plant.ButcherTableau) when a current
+    library is in folder, else None."""
     library = _library(folder / LIBRARY)
-    return None if library is None else NativeDynamics(library, robot, rigid, damping)
+    return None if library is None else NativeDynamics(library, robot, tableau, rigid, damping)
 

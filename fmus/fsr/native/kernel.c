@@ -1,12 +1,14 @@
-/* Compiled kernel of the plant: Eq. (19) and its RK4 integration, for one configuration.
+/* Compiled kernel of the plant: Eq. (19) and its Runge-Kutta integration, for one configuration.
  *
- * The same computation as fsr.robot.Robot.acceleration and fsr.plant.PlantModel.advance:
+ * The same computation as fsr.robot.Robot.acceleration and fsr.plant.PlantModel.step and
+ * advance:
  * the scalar formulas (R3), (R4), (R6), (R7) are not written here but generated from
  * robot.py by fsr.native (traced, one C statement per Python operation, in the same order,
  * into "scalar_generated.h"), and every table (modal functionals, the mass-entry map of
- * (R5), M_0, the load map of (R8)) is the numpy model's own, passed in fsr_model. This file
- * holds only the vector glue: modal products, assembly of M (R5) and of the right-hand
- * side (R8), a Cholesky solve, and the classical RK4 loop.
+ * (R5), M_0, the load map of (R8), and the Butcher tableau of the scheme, fsr.plant.DP8_*)
+ * is the numpy model's own, passed in fsr_model. This file holds only the vector glue:
+ * modal products, assembly of M (R5) and of the right-hand side (R8), a Cholesky solve, and
+ * the loops of an explicit Runge-Kutta step over the tableau's stages.
  *
  * Compiled with -ffp-contract=off so that a*b + c rounds as in Python.
  */
@@ -23,6 +25,7 @@
 #define N_ROW (N_MASS + N_VELOCITY + N_Q + N_ELASTIC)  /* [c, g, F, xi + damping xi'] */
 #define N_LOAD (N_ROW - N_MASS)                        /* (R8): [g, F, xi + damping xi'] */
 #define N_PARAMETERS 15
+#define N_STAGES 12      /* stages of the explicit scheme, fsr.plant.DP8_STAGES */
 
 #include "scalar_generated.h"
 
@@ -34,6 +37,10 @@ typedef struct {
     double mass_scale[N_Q * N_Q];      /* P_k(j) of entry j */
     double load_map[N_LOAD * N_Q];     /* row-major (46, 16) */
     double stiffness[N_ELASTIC * N_ELASTIC];  /* the elastic block of K, Eqs. (14)-(15) */
+    double tableau[N_STAGES * N_STAGES];  /* a_ij, row-major, strictly lower triangular */
+    double weights[N_STAGES];          /* b_i */
+    double error5[N_STAGES];           /* weights of the difference to the 5th-order result */
+    double error3[N_STAGES];           /* ... to the 3rd-order result */
     int mass_coefficient[N_Q * N_Q];   /* k(j) of entry j */
     double damping;                    /* [s] */
     int rigid;                         /* 1: only the six rigid equations, xi'' = 0 */
@@ -42,6 +49,9 @@ typedef struct {
 enum { FSR_OK = 0, FSR_NOT_DEFINITE = 1, FSR_NOT_FINITE = 2 };
 
 const char *fsr_kernel_digest(void) { return FSR_SCALAR_DIGEST; }
+
+/* sizeof(fsr_model), which the loader compares with its own layout of the structure */
+int fsr_model_size(void) { return (int)sizeof(fsr_model); }
 
 static void row_times(const double *x, const double *A, int columns, double *out)
 {
@@ -172,44 +182,80 @@ double fsr_energy(const fsr_model *m, const double *q, const double *qd)
     return 0.5 * kinetic + 0.5 * potential;
 }
 
-/* n classical RK4 steps of h = T / n on x = (q, qd) with F held, in place. qdd_first: the
- * acceleration at the start under F when known, else NULL. Nodes 1/2, 1/2, 1; weights
- * 1/6 (1, 2, 2, 1), as fsr.plant.PlantModel.rk4_step. */
+/* out = x + h sum_i w_i k_i (16) over the stages, as h * (w @ k) in fsr.plant. */
+static void combine(const double *x, const double *w, const double k[N_STAGES][N_Q], int stages,
+                    double h, double *out)
+{
+    for (int i = 0; i < N_Q; ++i) {
+        double sum = 0.0;
+        for (int j = 0; j < stages; ++j)
+            sum += w[j] * k[j][i];
+        out[i] = x[i] + h * sum;
+    }
+}
+
+/* One step of length h of the explicit Runge-Kutta scheme of m->tableau on x = (q, qd),
+ * fsr.plant.PlantModel.step: stage i at x + h sum_j a_ij k_j, k_i = (qd, qdd) there, k_1 at
+ * x with qdd_start; (q_new, qd_new) = x + h sum_i b_i k_i (q_new, qd_new may be q, qd).
+ * e5, e3 (16 + 16, the q part then the qd part) when not NULL: h sum_i E_i k_i. */
+static int rk_step(const fsr_model *m, const double *q, const double *qd, const double *F, double h,
+                   const double *qdd_start, double *q_new, double *qd_new, double *e5, double *e3)
+{
+    static const double zero[N_Q];
+    double kq[N_STAGES][N_Q], kqd[N_STAGES][N_Q], stage_q[N_Q], stage_qd[N_Q];
+    memcpy(kq[0], qd, sizeof(stage_qd));
+    memcpy(kqd[0], qdd_start, sizeof(stage_qd));
+    for (int s = 1; s < N_STAGES; ++s) {
+        const double *a = m->tableau + s * N_STAGES;
+        combine(q, a, kq, s, h, stage_q);
+        combine(qd, a, kqd, s, h, stage_qd);
+        memcpy(kq[s], stage_qd, sizeof(stage_qd));
+        const int code = fsr_acceleration(m, stage_q, stage_qd, F, kqd[s]);
+        if (code != FSR_OK)
+            return code;
+    }
+    if (e5) {
+        combine(zero, m->error5, kq, N_STAGES, h, e5);
+        combine(zero, m->error5, kqd, N_STAGES, h, e5 + N_Q);
+        combine(zero, m->error3, kq, N_STAGES, h, e3);
+        combine(zero, m->error3, kqd, N_STAGES, h, e3 + N_Q);
+    }
+    combine(q, m->weights, kq, N_STAGES, h, q_new);
+    combine(qd, m->weights, kqd, N_STAGES, h, qd_new);
+    return FSR_OK;
+}
+
+/* n steps of h = T / n on x = (q, qd) with F held, in place, as fsr.plant.PlantModel.advance
+ * without step-size control. qdd_first: the acceleration at the start under F when known,
+ * else NULL. */
 int fsr_advance(const fsr_model *m, double *q, double *qd, const double *F, double T, int n,
                 const double *qdd_first)
 {
-    static const double nodes[3] = {0.5, 0.5, 1.0};
-    static const double weights[4] = {1.0, 2.0, 2.0, 1.0};
     const double h = T / n;
-    double slope_q[4][N_Q], slope_qd[4][N_Q], stage_q[N_Q], stage_qd[N_Q];
+    double qdd[N_Q];
     for (int step = 0; step < n; ++step) {
-        for (int s = 0; s < 4; ++s) {
-            const double *sq = s == 0 ? q : stage_q, *sqd = s == 0 ? qd : stage_qd;
-            memcpy(slope_q[s], sqd, sizeof(stage_qd));
-            if (step == 0 && s == 0 && qdd_first)
-                memcpy(slope_qd[s], qdd_first, sizeof(stage_qd));
-            else {
-                const int code = fsr_acceleration(m, sq, sqd, F, slope_qd[s]);
-                if (code != FSR_OK)
-                    return code;
-            }
-            if (s < 3) {
-                const double a = nodes[s] * h;
-                for (int i = 0; i < N_Q; ++i) {
-                    stage_q[i] = q[i] + a * slope_q[s][i];
-                    stage_qd[i] = qd[i] + a * slope_qd[s][i];
-                }
-            }
+        if (step == 0 && qdd_first)
+            memcpy(qdd, qdd_first, sizeof(qdd));
+        else {
+            const int code = fsr_acceleration(m, q, qd, F, qdd);
+            if (code != FSR_OK)
+                return code;
         }
-        for (int i = 0; i < N_Q; ++i) {
-            double dq = 0.0, dqd = 0.0;
-            for (int s = 0; s < 4; ++s) {
-                dq += weights[s] * slope_q[s][i];
-                dqd += weights[s] * slope_qd[s][i];
-            }
-            q[i] += h / 6.0 * dq;
-            qd[i] += h / 6.0 * dqd;
-        }
+        const int code = rk_step(m, q, qd, F, h, qdd, q, qd, NULL, NULL);
+        if (code != FSR_OK)
+            return code;
     }
     return all_finite(q, N_Q) && all_finite(qd, N_Q) ? FSR_OK : FSR_NOT_FINITE;
+}
+
+/* One step of length h from (q, qd), whose acceleration under F is qdd, to (q_new, qd_new),
+ * with the differences e5, e3 (32 each) to the embedded results, for the step-size control
+ * of fsr.plant. */
+int fsr_estimated_step(const fsr_model *m, const double *q, const double *qd, const double *F, double h,
+                       const double *qdd, double *q_new, double *qd_new, double *e5, double *e3)
+{
+    const int code = rk_step(m, q, qd, F, h, qdd, q_new, qd_new, e5, e3);
+    if (code != FSR_OK)
+        return code;
+    return all_finite(q_new, N_Q) && all_finite(qd_new, N_Q) ? FSR_OK : FSR_NOT_FINITE;
 }
