@@ -1,9 +1,13 @@
 """The plant's compiled kernel (fsr.native) against the numpy model it is generated from."""
+import _ctypes
+import logging
+import shutil
+
 import numpy as np
 import pytest
 
 from fsr import native
-from fsr.plant import DP8, NonFiniteStateError, PlantModel
+from fsr.plant import DP8, NonFiniteStateError, PlantModel, StepControl
 from fsr.robot import Robot, paper_initial_state
 
 ROBOT = Robot()
@@ -50,15 +54,20 @@ def test_acceleration_equals_the_numpy_model(kernel_folder, options):
         assert np.abs(difference).max() < 1e-8 * np.abs(M @ expected).max()
 
 
+@pytest.mark.parametrize("control", [False, True], ids=["fixed", "controlled"])
 @pytest.mark.parametrize("options", [{}, {"rigid": True}, {"damping": 1e-3}], ids=["flexible", "rigid", "damped"])
-def test_rk4_steps_equal_the_numpy_model(kernel_folder, options):
-    """0.2 s under a constant load at T = 1 ms, four internal steps each."""
+def test_steps_equal_the_numpy_model(kernel_folder, options, control):
+    """0.2 s under a constant load at T = 1 ms: two fixed internal steps each, or steps of
+    at most 1 ms chosen to a tolerance of 1e-12 (fsr_estimated_step and its error estimate)."""
     numpy_plant, compiled = _plants(kernel_folder, **options)
+    controls, h_max = ((StepControl(1e-12), StepControl(1e-12)), 1e-3) if control else ((None, None), 5e-4)
     q, qd = numpy_plant.initial_state(*paper_initial_state())
     x_numpy, x_compiled = (q, qd), (q, qd)
     for _ in range(200):
-        x_numpy = numpy_plant.advance(*x_numpy, LOAD, 1e-3)
-        x_compiled = compiled.advance(*x_compiled, LOAD, 1e-3)
+        x_numpy = numpy_plant.advance(*x_numpy, LOAD, 1e-3, h_max, control=controls[0])
+        x_compiled = compiled.advance(*x_compiled, LOAD, 1e-3, h_max, control=controls[1])
+    if control and not options.get("rigid"):  # the elastic modes made the control shorten the steps
+        assert controls[0].h < h_max and controls[1].h < h_max
     for got, expected in zip(x_compiled, x_numpy):  # rigid coordinates, deflections (as in numpy)
         got, expected = [np.r_[x[:6], numpy_plant.readings(x, x, x)[0]] for x in (got, expected)]
         assert np.allclose(got, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
@@ -96,7 +105,7 @@ def test_a_non_finite_state_is_reported_as_in_numpy(kernel_folder):
         compiled.acceleration(q, qd * np.nan, LOAD)
 
 
-def test_a_library_from_other_sources_is_not_used(kernel_folder, monkeypatch):
+def test_a_library_from_other_sources_is_not_used(kernel_folder, monkeypatch, caplog):
     monkeypatch.setattr(native, "source_digest", lambda: "another robot.py")
     native._open.cache_clear()
     try:
@@ -104,7 +113,34 @@ def test_a_library_from_other_sources_is_not_used(kernel_folder, monkeypatch):
     finally:
         monkeypatch.undo()
         native._open.cache_clear()
+    assert [r.levelno for r in caplog.records if r.name == "fsr.native"] == [logging.WARNING]
+    assert "other sources" in caplog.text
     assert native.load(ROBOT, DP8, folder=kernel_folder) is not None
+
+
+def _unusable_library(folder, kind: str):
+    """A folder with a file named as the kernel that is not it: garbage bytes (ctypes.CDLL
+    raises OSError), or another shared library, Python's own _ctypes (no fsr_kernel_digest)."""
+    folder.mkdir()
+    if kind == "garbage":
+        (folder / native.LIBRARY).write_bytes(np.random.default_rng(0).bytes(4096))
+    else:
+        shutil.copyfile(_ctypes.__file__, folder / native.LIBRARY)
+    return folder
+
+
+@pytest.mark.parametrize("kind", ["garbage", "foreign"])
+def test_an_unusable_library_falls_back_to_numpy_with_one_warning(tmp_path, caplog, monkeypatch, kind):
+    folder = _unusable_library(tmp_path / kind, kind)
+    caplog.set_level(logging.WARNING, logger="fsr.native")
+    for _ in range(3):
+        assert native.load(ROBOT, DP8, folder=folder) is None
+    warnings = [r for r in caplog.records if r.name == "fsr.native"]
+    assert len(warnings) == 1 and warnings[0].levelno == logging.WARNING
+    assert str(folder / native.LIBRARY) in warnings[0].getMessage()
+    monkeypatch.setattr(native, "HERE", folder)  # the plant itself, with that library beside fsr.native
+    monkeypatch.setattr(native.load, "__defaults__", (False, 0.0, folder))
+    assert PlantModel(ROBOT).kernel is None
 
 
 def test_asking_for_the_kernel_where_there_is_none_is_a_clear_error(tmp_path, monkeypatch):
