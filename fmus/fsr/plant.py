@@ -103,11 +103,16 @@ class StepControl:
     def error(self, x: np.ndarray, x_new: np.ndarray, e5: np.ndarray, e3: np.ndarray) -> float:
         """The scaled error of a step from x to x_new (2, ..., 16) whose fifth- and
         third-order differences are e5, e3 (same shape): DOP853's combination
-        |e5|^2 / sqrt(|e5|^2 + 0.01 |e3|^2) of the RMS norms, which is O(h^8)."""
+        |e5|^2 / sqrt(|e5|^2 + 0.01 |e3|^2) of the RMS norms, which is O(h^8); infinite
+        when it overflows."""
         scale = self.tolerance * (1.0 + np.maximum(np.abs(x), np.abs(x_new)))
-        e5_squared = np.mean(np.square(e5 / scale))
-        e3_squared = np.mean(np.square(e3 / scale))
-        return 0.0 if e5_squared == 0.0 else float(e5_squared / math.sqrt(e5_squared + 0.01 * e3_squared))
+        with np.errstate(over="ignore", invalid="ignore"):
+            e5_squared = float(np.mean(np.square(e5 / scale)))
+            e3_squared = float(np.mean(np.square(e3 / scale)))
+            if e5_squared == 0.0:
+                return 0.0
+            combined = e5_squared / math.sqrt(e5_squared + 0.01 * e3_squared)
+        return combined if math.isfinite(combined) else math.inf
 
 
 class PlantModel:

@@ -9,6 +9,7 @@ the kernel), read at every communication point.
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from scipy.integrate import solve_ivp
 
@@ -58,7 +59,7 @@ def _run_fmu(fmu_path, tmp_path, F, tolerance=None, parameters=None) -> dict[str
     vector = lambda name, n: [refs[f"{name}[{i}]"] for i in range(1, n + 1)]  # noqa: E731
     fmu = FMU2Slave(guid=description.guid, unzipDirectory=extract(str(fmu_path), str(tmp_path / "fmu")),
                     modelIdentifier=description.coSimulation.modelIdentifier, instanceName="plant")
-    fmu.instantiate()
+    fmu.instantiate(loggingOn=True)
     try:
         fmu.setupExperiment(tolerance=tolerance, startTime=0.0)
         fmu.enterInitializationMode()
@@ -102,3 +103,10 @@ def test_a_tolerance_given_at_setup_is_honoured(built_fmus, tmp_path, reference,
     assert all(np.array_equal(loose[key], fixed[key]) for key in BOUNDS)
     errors = _errors(tight, reference[load])
     assert all(errors[key] < BOUNDS[key] for key in BOUNDS), errors
+
+
+def test_a_bad_tolerance_is_reported_at_initialisation_and_refuses_every_step(built_fmus, tmp_path, fmu_messages):
+    with pytest.raises(FMICallException) as failure:
+        _run_fmu(built_fmus["plant"], tmp_path, LOADS["free"], tolerance=-1e-6)
+    assert failure.value.status == 2
+    assert "tolerance = -1e-06: must be a finite number > 0" in fmu_messages()
