@@ -3,12 +3,13 @@
 Prints microseconds per evaluation of M(q), h(q, qd) and qdd (one configuration, 16 dof;
 qdd in numpy and on the compiled kernel of fsr.native), per partition() (a batch of 61
 configurations), the wall time of PlantModel.advance over 5 s at T = 1 ms with the default
-internal step (4 RK4 substeps, 80,000 evaluations of qdd), in numpy and on the kernel, and,
-when fmus/plant builds (with its kernel), the wall time of the plant FMU driven through fmpy for the same
-5 s with F held, exchanging values as the master does (ctypes arrays made once; FMPy's
-getReal builds them on every call, about 20 us for the 81 outputs). The times are medians
-of REPEAT runs, wall and process CPU (the machine is shared: CPU time is the steadier
-figure when other work competes for the cores). Run from the repository root:
+internal step (two Dormand-Prince 8(5,3) steps a sample, 24 evaluations of qdd: 120,000), in
+numpy and on the kernel, and, when fmus/plant builds (with its kernel), the wall time of the
+plant FMU driven through fmpy for the same 5 s with F held, exchanging values as the master
+does (ctypes arrays made once; FMPy's getReal builds them on every call, about 20 us for the
+81 outputs); each also per 1 ms sample. The times are medians of REPEAT runs, wall and
+process CPU (the machine is shared: CPU time is the steadier figure when other work competes
+for the cores; the load average is printed). Run from the repository root:
 .venv/bin/python benchmarks/model_speed.py [REPEAT]
 """
 from __future__ import annotations
@@ -31,7 +32,7 @@ sys.path[:0] = [str(ROOT / "fmus"), str(ROOT)]
 
 from fsr import native  # noqa: E402
 from fsr.partition import partition  # noqa: E402
-from fsr.plant import PlantModel  # noqa: E402
+from fsr.plant import DEFAULT_H_MAX, PlantModel, substeps  # noqa: E402
 from fsr.robot import Robot, paper_initial_state  # noqa: E402
 
 DURATION = 5.0  # [s] simulated
@@ -49,7 +50,8 @@ def machine() -> str:
     lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()[:10]
     nproc = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip()
     versions = f"{platform.python_implementation()} {platform.python_version()}, numpy {np.__version__}"
-    return "\n".join([f"{versions}, nproc = {nproc}", *lscpu])
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    return "\n".join([f"{versions}, nproc = {nproc}, load average {load}", *lscpu])
 
 
 def model_costs(robot: Robot, plants: dict[str, PlantModel]) -> None:
@@ -68,6 +70,17 @@ def plant_wall_time(plant: PlantModel) -> tuple[float, float]:
     start, cpu = time.perf_counter(), time.process_time()
     for _ in range(round(DURATION / STEP)):
         q, qd = plant.advance(q, qd, F_HELD, STEP)
+    return time.perf_counter() - start, time.process_time() - cpu
+
+
+def kernel_wall_time(plant: PlantModel) -> tuple[float, float]:
+    """The kernel's fsr_advance alone (NativeDynamics.advance, one call per sample) over
+    DURATION at STEP with the default h_max: (wall, CPU) [s]."""
+    q, qd = paper_initial_state()
+    n = substeps(STEP, DEFAULT_H_MAX)
+    start, cpu = time.perf_counter(), time.process_time()
+    for _ in range(round(DURATION / STEP)):
+        q, qd, _ = plant.kernel.advance(q, qd, F_HELD, STEP, n)
     return time.perf_counter() - start, time.process_time() - cpu
 
 
@@ -109,9 +122,12 @@ def fmu_wall_time() -> tuple[float, float] | None:
 
 
 def median_of(runs: list) -> str:
-    """The medians of the wall and CPU times [s] of (wall, CPU) runs, and the wall times."""
+    """The medians of the wall and CPU times [s] of (wall, CPU) runs, the same per sample
+    [us], and the wall times."""
     wall, cpu = zip(*runs)
-    return (f"{statistics.median(wall):.2f} s wall, {statistics.median(cpu):.2f} s CPU "
+    samples = round(DURATION / STEP)
+    return (f"{statistics.median(wall):.2f} s wall, {statistics.median(cpu):.2f} s CPU; per sample "
+            f"{statistics.median(wall) / samples * 1e6:.1f} us wall, {statistics.median(cpu) / samples * 1e6:.1f} us CPU "
             f"(wall of each run: {', '.join(f'{r:.2f}' for r in wall)})")
 
 
@@ -121,6 +137,8 @@ def main(repeat: int = 3) -> None:
     native.build_kernel()  # as `master build` does
     plants = {"numpy": PlantModel(robot, compiled=False), "compiled": PlantModel(robot, compiled=True)}
     model_costs(robot, plants)
+    runs = [kernel_wall_time(plants["compiled"]) for _ in range(repeat)]
+    print(f"kernel alone, {DURATION:g} s at T = {STEP:g} s: {median_of(runs)}")
     for name, plant in plants.items():
         runs = [plant_wall_time(plant) for _ in range(repeat)]
         print(f"plant, {DURATION:g} s at T = {STEP:g} s ({name}): {median_of(runs)}")

@@ -174,13 +174,13 @@ class PlantModel:
         k[0, 0] = x[1]
         k[0, 1] = self.acceleration(x[0], x[1], F) if qdd is None else qdd
         for i in range(1, DP8.stages):
-            stage = x + h * np.tensordot(DP8.a[i, :i], k[:i], 1)
+            stage = x + h * _combination(DP8.a[i, :i], k[:i])
             k[i, 0] = stage[1]
             k[i, 1] = self.acceleration(stage[0], stage[1], F)
-        x_new = x + h * np.tensordot(DP8.b, k, 1)
+        x_new = x + h * _combination(DP8.b, k)
         if not estimate:
             return x_new
-        return x_new, h * np.tensordot(DP8.e5, k, 1), h * np.tensordot(DP8.e3, k, 1)
+        return x_new, h * _combination(DP8.e5, k), h * _combination(DP8.e3, k)
 
     def advance(self, q, qd, F, T: float, h_max: float = DEFAULT_H_MAX, qdd=None,
                 control: StepControl | None = None):
@@ -189,7 +189,7 @@ class PlantModel:
         [s]. qdd: the acceleration at (q, qd) under F when known (saves one evaluation).
         Returns (q, qd). Raises NonFiniteStateError when the state stops being finite,
         StepSizeError when the control finds no step it can take."""
-        n = substeps(T, h_max)
+        n = substeps(T, h_max)  # checks T and h_max too
         if control is not None:
             return self._advance_controlled(q, qd, F, T, h_max, qdd, control)
         if self.kernel is not None and np.ndim(q) == np.ndim(qd) == np.ndim(F) == 1:
@@ -253,6 +253,12 @@ class PlantModel:
             q[N_RIGID:] = 0.0
             qd[N_RIGID:] = 0.0
         return q, qd
+
+
+def _combination(weights: np.ndarray, slopes: np.ndarray) -> np.ndarray:
+    """sum_j weights[j] slopes[j]: weights (m,), slopes (m, ...) -> (...) (one vector-matrix
+    product; np.tensordot costs four times as much on these small arrays)."""
+    return (weights @ slopes.reshape(len(weights), -1)).reshape(slopes.shape[1:])
 
 
 def _readings_map(robot: Robot) -> np.ndarray:
