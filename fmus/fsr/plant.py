@@ -3,9 +3,7 @@
 The scheme is the explicit Runge-Kutta pair of Dormand and Prince of order 8 with embedded
 estimates of orders 5 and 3 (DOP853; Hairer, Norsett and Wanner, Solving Ordinary
 Differential Equations I, 2nd ed., Sec. II.10), twelve evaluations of Eq. (19) a step, on
-x = (q, qd): k_i = f(x + h sum_j a_ij k_j), x_new = x + h sum_i b_i k_i. Its coefficients
-are scipy's (`scipy.integrate._ivp.dop853_coefficients`, the published tableau, `DP8`; the
-tests check its order conditions).
+x = (q, qd): k_i = f(x + h sum_j a_ij k_j), x_new = x + h sum_i b_i k_i (`fsr.runge_kutta.DP8`).
 
 Why order 8: the elastic modes reach about 815 rad/s (free-floating, Eq. 67 configuration),
 and what limits the accuracy is the phase error of that mode, which accumulates over the
@@ -31,41 +29,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate._ivp import dop853_coefficients as _dop853
-
 from . import native
 from .robot import N_Q, N_RIGID, XI, Robot
+from .runge_kutta import DP8
 
 DEFAULT_H_MAX = 5e-4  # [s]
 
 
-@dataclass(frozen=True)
-class ButcherTableau:
-    """An explicit Runge-Kutta pair with s stages: stage i is evaluated at
-    x + h sum_j a[i, j] k_j (a (s, s), strictly lower triangular), the step is
-    x + h b . k (b (s,)), and h e5 . k, h e3 . k (e5, e3 (s,)) are its differences to the
-    embedded fifth- and third-order results."""
-
-    a: np.ndarray
-    b: np.ndarray
-    e5: np.ndarray
-    e3: np.ndarray
-
-    @property
-    def stages(self) -> int:
-        return len(self.b)
-
-
-def _frozen(values) -> np.ndarray:
-    array = np.array(values, dtype=float)
-    array.setflags(write=False)
-    return array
-
-
-#: the Dormand-Prince 8(5,3) tableau, its twelve stages (the thirteenth weight of its
-#: error estimates, on f(x_new), is zero)
-DP8 = ButcherTableau(a=_frozen(_dop853.A[:_dop853.N_STAGES, :_dop853.N_STAGES]), b=_frozen(_dop853.B),
-                     e5=_frozen(_dop853.E5[:_dop853.N_STAGES]), e3=_frozen(_dop853.E3[:_dop853.N_STAGES]))
 #: step-size control (Hairer et al., Sec. II.4): h_new = h min(GROWTH, max(SHRINK,
 #: SAFETY err^(-1/8))), no growth right after a rejected step
 SAFETY, SHRINK, GROWTH = 0.9, 0.2, 6.0
@@ -132,7 +102,7 @@ class PlantModel:
         self.robot = robot
         self.rigid = rigid
         self.damping = damping
-        self.kernel = None if compiled is False else native.load(robot, DP8, rigid, damping)
+        self.kernel = None if compiled is False else native.load(robot, rigid, damping)
         if compiled and self.kernel is None:
             raise ValueError("the compiled kernel is not built (run `master build`) or is out of date")
         self._readings_map = _readings_map(robot)

@@ -1,5 +1,6 @@
 """The plant's compiled kernel (fsr.native) against the numpy model it is generated from."""
 import _ctypes
+import functools
 import logging
 import shutil
 
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 
 from fsr import native
-from fsr.plant import DP8, NonFiniteStateError, PlantModel, StepControl
+from fsr.plant import NonFiniteStateError, PlantModel, StepControl
 from fsr.robot import Robot, paper_initial_state
 
 ROBOT = Robot()
@@ -17,7 +18,7 @@ LOAD = np.r_[50.0, -30.0, 200.0, 500.0, -300.0, 100.0, 20.0 * np.ones(10)]
 def _plants(kernel_folder, **options):
     """(numpy model, the same model on the kernel of kernel_folder)."""
     compiled = PlantModel(ROBOT, compiled=False, **options)
-    compiled.kernel = native.load(ROBOT, DP8, options.get("rigid", False), options.get("damping", 0.0), kernel_folder)
+    compiled.kernel = native.load(ROBOT, options.get("rigid", False), options.get("damping", 0.0), kernel_folder)
     assert compiled.kernel is not None
     return PlantModel(ROBOT, compiled=False, **options), compiled
 
@@ -109,13 +110,13 @@ def test_a_library_from_other_sources_is_not_used(kernel_folder, monkeypatch, ca
     monkeypatch.setattr(native, "source_digest", lambda: "another robot.py")
     native._open.cache_clear()
     try:
-        assert native.load(ROBOT, DP8, folder=kernel_folder) is None
+        assert native.load(ROBOT, folder=kernel_folder) is None
     finally:
         monkeypatch.undo()
         native._open.cache_clear()
     assert [r.levelno for r in caplog.records if r.name == "fsr.native"] == [logging.WARNING]
     assert "other sources" in caplog.text
-    assert native.load(ROBOT, DP8, folder=kernel_folder) is not None
+    assert native.load(ROBOT, folder=kernel_folder) is not None
 
 
 def _unusable_library(folder, kind: str):
@@ -134,17 +135,16 @@ def test_an_unusable_library_falls_back_to_numpy_with_one_warning(tmp_path, capl
     folder = _unusable_library(tmp_path / kind, kind)
     caplog.set_level(logging.WARNING, logger="fsr.native")
     for _ in range(3):
-        assert native.load(ROBOT, DP8, folder=folder) is None
+        assert native.load(ROBOT, folder=folder) is None
     warnings = [r for r in caplog.records if r.name == "fsr.native"]
     assert len(warnings) == 1 and warnings[0].levelno == logging.WARNING
     assert str(folder / native.LIBRARY) in warnings[0].getMessage()
-    monkeypatch.setattr(native, "HERE", folder)  # the plant itself, with that library beside fsr.native
-    monkeypatch.setattr(native.load, "__defaults__", (False, 0.0, folder))
-    assert PlantModel(ROBOT).kernel is None
+    monkeypatch.setattr(native, "load", functools.partial(native.load, folder=folder))
+    assert PlantModel(ROBOT).kernel is None  # the plant itself, pointed at that library, runs on numpy
 
 
 def test_asking_for_the_kernel_where_there_is_none_is_a_clear_error(tmp_path, monkeypatch):
-    assert native.load(ROBOT, DP8, folder=tmp_path) is None
+    assert native.load(ROBOT, folder=tmp_path) is None
     monkeypatch.setattr(native, "load", lambda *arguments: None)
     with pytest.raises(ValueError, match="master build"):
         PlantModel(ROBOT, compiled=True)
@@ -158,7 +158,7 @@ def test_a_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
 
 def test_inverse_dynamics_is_M_qdd_plus_h_plus_K_q(kernel_folder):
     """Eq. (19) from right to left: Q = M qdd + h + K q, for the tracker's Eq. (34)."""
-    kernel = native.load(ROBOT, DP8, folder=kernel_folder)
+    kernel = native.load(ROBOT, folder=kernel_folder)
     for q, qd, F in zip(*_physical_states(20)):
         qdd = F / 100.0
         M, h = ROBOT.dynamics(q, qd)

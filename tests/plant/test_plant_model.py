@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from fsr.plant import DP8, PlantModel, StepControl, StepSizeError, substeps
+from fsr.plant import PlantModel, StepControl, StepSizeError, substeps
 from fsr.robot import N_RIGID, Robot, paper_initial_state
+from fsr.runge_kutta import DP8
 
 ROBOT = Robot()
 PLANT = PlantModel(ROBOT)

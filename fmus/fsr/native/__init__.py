@@ -10,9 +10,9 @@ M_0, the load map of R8, the scheme's Butcher tableau) is the numpy model's own,
 the kernel's `fsr_model`. `kernel.c` adds only the vector glue. A change to robot.py changes the generated source and
 its digest; a library whose digest differs from the current source is not used.
 
-`build_kernel(folder)` writes the generated header and compiles `libfsr_kernel.so` with the C
-compiler (`cc`, or $CC) into `folder` (default: beside this file, so that every FMU carrying
-the `fsr` package carries the kernel); `load(robot, ...)` returns a `NativeDynamics` when a
+`build_kernel(folder)` writes the generated header (and a copy of kernel.c) and compiles
+`libfsr_kernel.so` with the C compiler (`cc`, or $CC) into `folder` (default: beside this
+file, so that every FMU carrying the `fsr` package carries the kernel); `load(robot, ...)` returns a `NativeDynamics` when a
 current library is there, else None (the numpy model is used: same results to rounding).
 A library that is there but cannot be used (corrupt, foreign, from other sources, of
 another layout of `fsr_model`) is logged once, as a warning of the logger "fsr.native", and
@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..robot import N_ELASTIC, N_MASS_COEFFICIENTS, N_Q, N_RIGID, Robot
+from ..runge_kutta import DP8
 
 HERE = Path(__file__).resolve().parent
 LIBRARY = "libfsr_kernel.so"
@@ -45,7 +46,7 @@ N_VELOCITY_COEFFICIENTS = 20
 #: return codes of fsr_acceleration / fsr_advance / fsr_estimated_step (kernel.c)
 OK, NOT_DEFINITE, NOT_FINITE = 0, 1, 2
 #: stages of the explicit Runge-Kutta scheme (N_STAGES of kernel.c)
-N_STAGES = 12
+N_STAGES = DP8.stages
 LOG = logging.getLogger(__name__)
 
 
@@ -151,10 +152,14 @@ def build_kernel(folder: Path = HERE) -> Path:
         raise KernelBuildError("no C compiler (cc or gcc, or $CC) to build the plant's kernel")
     folder.mkdir(parents=True, exist_ok=True)
     (folder / HEADER).write_text(scalar_source())
+    # kernel.c beside the header it includes: a compiler looks for a quoted include beside
+    # the including file first, so the header of another folder could not be picked up
+    source = folder / "kernel.c"
+    if source.resolve() != (HERE / "kernel.c"):
+        shutil.copyfile(HERE / "kernel.c", source)
     target = folder / LIBRARY
     partial = folder / f".{LIBRARY}.{os.getpid()}"
-    command = [compiler, "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-I", str(folder),
-               "-o", str(partial), str(HERE / "kernel.c"), "-lm"]
+    command = [compiler, "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-o", str(partial), str(source), "-lm"]
     try:
         result = subprocess.run(command, capture_output=True, text=True, check=False)
     except OSError as error:
@@ -222,11 +227,11 @@ def _fill(field, values) -> None:
 
 
 class NativeDynamics:
-    """qdd, inverse dynamics, energy and the Runge-Kutta steps of `tableau` (fsr.plant.ButcherTableau,
-    N_STAGES stages) of one robot (rigid or not, with its damping) by the kernel, for one
-    configuration at a time (16,). Results equal the numpy model's to rounding."""
+    """qdd, inverse dynamics, energy and the Runge-Kutta steps of fsr.runge_kutta.DP8 of one
+    robot (rigid or not, with its damping) by the kernel, for one configuration at a time
+    (16,). Results equal the numpy model's to rounding."""
 
-    def __init__(self, library: ctypes.CDLL, robot: Robot, tableau, rigid: bool, damping: float):
+    def __init__(self, library: ctypes.CDLL, robot: Robot, rigid: bool, damping: float):
         self._library = library
         self._model = model = _Model()
         _fill(model.parameters, [getattr(robot, group) for group in PARAMETER_GROUPS])
@@ -236,10 +241,10 @@ class NativeDynamics:
         _fill(model.mass_scale, robot._mass_entry_scale)
         _fill(model.load_map, robot._load_map)
         _fill(model.stiffness, robot.K[N_RIGID:, N_RIGID:])
-        _fill(model.tableau, tableau.a)
-        _fill(model.weights, tableau.b)
-        _fill(model.error5, tableau.e5)
-        _fill(model.error3, tableau.e3)
+        _fill(model.tableau, DP8.a)
+        _fill(model.weights, DP8.b)
+        _fill(model.error5, DP8.e5)
+        _fill(model.error3, DP8.e3)
         _fill(model.mass_coefficient, robot._mass_entry_coefficient)
         model.damping, model.rigid = damping, int(rigid)
         self._buffers = np.zeros((10, N_Q))  # q, qd, F, qdd, q_new, qd_new, e5 (2 rows), e3 (2 rows)
@@ -287,10 +292,8 @@ class NativeDynamics:
         return new[0], new[1], new[2:4], new[4:6], code
 
 
-def load(robot: Robot, tableau, rigid: bool = False, damping: float = 0.0,
-         folder: Path = HERE) -> NativeDynamics | None:
-    """The kernel for this robot and scheme (fsr.plant.ButcherTableau) when a current
-    library is in folder, else None."""
+def load(robot: Robot, rigid: bool = False, damping: float = 0.0, folder: Path = HERE) -> NativeDynamics | None:
+    """The kernel for this robot when a current library is in folder, else None."""
     library = _library(folder / LIBRARY)
-    return None if library is None else NativeDynamics(library, robot, tableau, rigid, damping)
+    return None if library is None else NativeDynamics(library, robot, rigid, damping)
 

@@ -5,7 +5,7 @@
  * the scalar formulas (R3), (R4), (R6), (R7) are not written here but generated from
  * robot.py by fsr.native (traced, one C statement per Python operation, in the same order,
  * into "scalar_generated.h"), and every table (modal functionals, the mass-entry map of
- * (R5), M_0, the load map of (R8), and the Butcher tableau of the scheme, fsr.plant.DP8_*)
+ * (R5), M_0, the load map of (R8), and the Butcher tableau of the scheme, fsr.runge_kutta.DP8)
  * is the numpy model's own, passed in fsr_model. This file holds only the vector glue:
  * modal products, assembly of M (R5) and of the right-hand side (R8), a Cholesky solve, and
  * the loops of an explicit Runge-Kutta step over the tableau's stages.
@@ -25,7 +25,7 @@
 #define N_ROW (N_MASS + N_VELOCITY + N_Q + N_ELASTIC)  /* [c, g, F, xi + damping xi'] */
 #define N_LOAD (N_ROW - N_MASS)                        /* (R8): [g, F, xi + damping xi'] */
 #define N_PARAMETERS 15
-#define N_STAGES 12      /* stages of the explicit scheme, fsr.plant.DP8_STAGES */
+#define N_STAGES 12      /* stages of the explicit scheme, fsr.runge_kutta.DP8 */
 
 #include "scalar_generated.h"
 
