@@ -84,41 +84,49 @@ def kernel_wall_time(plant: PlantModel) -> tuple[float, float]:
     return time.perf_counter() - start, time.process_time() - cpu
 
 
-def fmu_wall_time() -> tuple[float, float] | None:
-    """The plant FMU through fmpy's FMU2Slave over DURATION at STEP: (wall, CPU) [s] (the FMU
-    runs in this process), None if it does not build."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-    from fsr_cosim.build import build_fmus
+def built_plant_fmu(out: Path) -> Path | None:
+    """The plant FMU built into out by a child process, as `master build` builds it; None,
+    saying why, if it does not build. (Built in this process, the FMU's staged package would
+    stay imported from the build's temporary folder, gone when the FMU runs: it would find
+    no kernel there and run in numpy.)"""
+    build = ("import sys; from pathlib import Path; from fsr_cosim.build import build_fmus; "
+             "build_fmus(Path(sys.argv[1]), Path(sys.argv[2]), ['plant'])")
+    done = subprocess.run([sys.executable, "-c", build, str(ROOT), str(out)], capture_output=True, text=True)
+    if done.stderr.strip():
+        print(f"plant FMU build: {' '.join(done.stderr.split())[-300:]}")
+    return out / "plant.fmu" if done.returncode == 0 else None
 
-    with tempfile.TemporaryDirectory() as tmp:
-        try:
-            fmu = build_fmus(ROOT, Path(tmp), ["plant"])[0]
-        except Exception as error:  # the FMU build belongs to others; report and go on
-            print(f"plant FMU: not built ({type(error).__name__}: {error})")
-            return None
-        description = read_model_description(fmu)
-        refs = {v.name: v.valueReference for v in description.modelVariables}
-        inputs = [refs[f"F[{k}]"] for k in range(1, 17)]
-        outputs = [v.valueReference for v in description.modelVariables if v.causality == "output"]
-        slave = FMU2Slave(guid=description.guid, unzipDirectory=extract(fmu, os.path.join(tmp, "unzipped")),
-                          modelIdentifier=description.coSimulation.modelIdentifier, instanceName="plant")
-        slave.instantiate()
-        slave.setupExperiment(startTime=0.0)
-        slave.enterInitializationMode()
-        slave.exitInitializationMode()
-        slave.setReal(inputs, list(F_HELD))
-        refs_array = (ctypes.c_uint * len(outputs))(*outputs)
-        values = np.zeros(len(outputs))
-        values_pointer = values.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        start, cpu = time.perf_counter(), time.process_time()
-        for k in range(round(DURATION / STEP)):
-            slave.doStep(currentCommunicationPoint=k * STEP, communicationStepSize=STEP)
-            slave.fmi2GetReal(slave.component, refs_array, len(outputs), values_pointer)
-        elapsed = time.perf_counter() - start, time.process_time() - cpu
-        slave.terminate()
-        slave.freeInstance()
-        return elapsed
+
+def fmu_wall_time(fmu: str, unzipped: str) -> tuple[float, float]:
+    """The plant FMU `fmu`, extracted in `unzipped`, through fmpy's FMU2Slave over DURATION at
+    STEP: (wall, CPU) [s] (the FMU runs in this process). Every run instantiates the same
+    extracted FMU: a second extraction would not be used (the FMU's package, once imported,
+    stays imported from the first)."""
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    description = read_model_description(fmu)
+    refs = {v.name: v.valueReference for v in description.modelVariables}
+    inputs = [refs[f"F[{k}]"] for k in range(1, 17)]
+    outputs = [v.valueReference for v in description.modelVariables if v.causality == "output"]
+    slave = FMU2Slave(guid=description.guid, unzipDirectory=unzipped,
+                      modelIdentifier=description.coSimulation.modelIdentifier, instanceName="plant")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    slave.setReal(inputs, list(F_HELD))
+    refs_array = (ctypes.c_uint * len(outputs))(*outputs)
+    values = np.zeros(len(outputs))
+    values_pointer = values.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+    start, cpu = time.perf_counter(), time.process_time()
+    for k in range(round(DURATION / STEP)):
+        slave.doStep(currentCommunicationPoint=k * STEP, communicationStepSize=STEP)
+        slave.fmi2GetReal(slave.component, refs_array, len(outputs), values_pointer)
+    elapsed = time.perf_counter() - start, time.process_time() - cpu
+    slave.terminate()
+    slave.freeInstance()
+    return elapsed
 
 
 def median_of(runs: list) -> str:
@@ -142,9 +150,13 @@ def main(repeat: int = 3) -> None:
     for name, plant in plants.items():
         runs = [plant_wall_time(plant) for _ in range(repeat)]
         print(f"plant, {DURATION:g} s at T = {STEP:g} s ({name}): {median_of(runs)}")
-    runs = [fmu_wall_time() for _ in range(repeat)]
-    if None not in runs:
-        print(f"plant FMU, {DURATION:g} s at T = {STEP:g} s (fmpy FMU2Slave): {median_of(runs)}")
+    with tempfile.TemporaryDirectory() as tmp:
+        built = built_plant_fmu(Path(tmp))
+        if built is not None:
+            from fmpy import extract
+            unzipped = extract(str(built), os.path.join(tmp, "unzipped"))
+            runs = [fmu_wall_time(str(built), unzipped) for _ in range(repeat)]
+            print(f"plant FMU, {DURATION:g} s at T = {STEP:g} s (fmpy FMU2Slave): {median_of(runs)}")
 
 
 if __name__ == "__main__":

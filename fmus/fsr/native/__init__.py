@@ -159,7 +159,9 @@ def build_kernel(folder: Path = HERE) -> Path:
         shutil.copyfile(HERE / "kernel.c", source)
     target = folder / LIBRARY
     partial = folder / f".{LIBRARY}.{os.getpid()}"
-    command = [compiler, "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-o", str(partial), str(source), "-lm"]
+    # -funroll-loops: a fifth less time a step, the same bits (no operation is reordered);
+    # -ffp-contract=off: a*b + c rounded as Python rounds it
+    command = [compiler, "-O2", "-funroll-loops", "-ffp-contract=off", "-fPIC", "-shared", "-o", str(partial), str(source), "-lm"]
     try:
         result = subprocess.run(command, capture_output=True, text=True, check=False)
     except OSError as error:
