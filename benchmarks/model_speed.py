@@ -133,9 +133,9 @@ def median_of(runs: list) -> str:
     """The medians of the wall and CPU times [s] of (wall, CPU) runs, the same per sample
     [us], and the wall times."""
     wall, cpu = zip(*runs)
-    samples = round(DURATION / STEP)
-    return (f"{statistics.median(wall):.2f} s wall, {statistics.median(cpu):.2f} s CPU; per sample "
-            f"{statistics.median(wall) / samples * 1e6:.1f} us wall, {statistics.median(cpu) / samples * 1e6:.1f} us CPU "
+    wall_median, cpu_median, samples = statistics.median(wall), statistics.median(cpu), round(DURATION / STEP)
+    return (f"{wall_median:.2f} s wall, {cpu_median:.2f} s CPU; per sample "
+            f"{wall_median / samples * 1e6:.1f} us wall, {cpu_median / samples * 1e6:.1f} us CPU "
             f"(wall of each run: {', '.join(f'{r:.2f}' for r in wall)})")
 
 

@@ -29,13 +29,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from . import native
 from .robot import N_Q, N_RIGID, XI, Robot
 from .runge_kutta import DP8
 
 DEFAULT_H_MAX = 5e-4  # [s]
-
-
 #: step-size control (Hairer et al., Sec. II.4): h_new = h min(GROWTH, max(SHRINK,
 #: SAFETY err^(-1/8))), no growth right after a rejected step
 SAFETY, SHRINK, GROWTH = 0.9, 0.2, 6.0

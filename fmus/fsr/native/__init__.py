@@ -12,8 +12,9 @@ its digest; a library whose digest differs from the current source is not used.
 
 `build_kernel(folder)` writes the generated header (and a copy of kernel.c) and compiles
 `libfsr_kernel.so` with the C compiler (`cc`, or $CC) into `folder` (default: beside this
-file, so that every FMU carrying the `fsr` package carries the kernel); `load(robot, ...)` returns a `NativeDynamics` when a
-current library is there, else None (the numpy model is used: same results to rounding).
+file, so that every FMU carrying the `fsr` package carries the kernel); `load(robot, ...)`
+returns a `NativeDynamics` when a current library is there, else None (the numpy model is
+used: same results to rounding).
 A library that is there but cannot be used (corrupt, foreign, from other sources, of
 another layout of `fsr_model`) is logged once, as a warning of the logger "fsr.native", and
 the numpy model is used: logging rather than `warnings`, because nothing in the calling
@@ -161,7 +162,8 @@ def build_kernel(folder: Path = HERE) -> Path:
     partial = folder / f".{LIBRARY}.{os.getpid()}"
     # -funroll-loops: a fifth less time a step, the same bits (no operation is reordered);
     # -ffp-contract=off: a*b + c rounded as Python rounds it
-    command = [compiler, "-O2", "-funroll-loops", "-ffp-contract=off", "-fPIC", "-shared", "-o", str(partial), str(source), "-lm"]
+    command = [compiler, "-O2", "-funroll-loops", "-ffp-contract=off", "-fPIC", "-shared",
+               "-o", str(partial), str(source), "-lm"]
     try:
         result = subprocess.run(command, capture_output=True, text=True, check=False)
     except OSError as error:
