@@ -142,16 +142,20 @@ def median_of(runs: list) -> str:
 def main(repeat: int = 3) -> None:
     print(machine(), "\n")
     robot = Robot()
-    native.build_kernel()  # as `master build` does
-    plants = {"numpy": PlantModel(robot, compiled=False), "compiled": PlantModel(robot, compiled=True)}
-    model_costs(robot, plants)
-    runs = [kernel_wall_time(plants["compiled"]) for _ in range(repeat)]
-    print(f"kernel alone, {DURATION:g} s at T = {STEP:g} s: {median_of(runs)}")
-    for name, plant in plants.items():
-        runs = [plant_wall_time(plant) for _ in range(repeat)]
-        print(f"plant, {DURATION:g} s at T = {STEP:g} s ({name}): {median_of(runs)}")
-    with tempfile.TemporaryDirectory() as tmp:
-        built = built_plant_fmu(Path(tmp))
+    with tempfile.TemporaryDirectory(prefix="fsr-benchmark-") as tmp:
+        # the kernel compiled as `master build` compiles it, outside the source tree
+        kernel = native.load(robot, folder=native.build_kernel(Path(tmp) / "kernel").parent)
+        if kernel is None:
+            raise SystemExit("the compiled kernel was built but does not load")
+        plants = {"numpy": PlantModel(robot, compiled=False), "compiled": PlantModel(robot, compiled=False)}
+        plants["compiled"].kernel = kernel
+        model_costs(robot, plants)
+        runs = [kernel_wall_time(plants["compiled"]) for _ in range(repeat)]
+        print(f"kernel alone, {DURATION:g} s at T = {STEP:g} s: {median_of(runs)}")
+        for name, plant in plants.items():
+            runs = [plant_wall_time(plant) for _ in range(repeat)]
+            print(f"plant, {DURATION:g} s at T = {STEP:g} s ({name}): {median_of(runs)}")
+        built = built_plant_fmu(Path(tmp) / "fmu")
         if built is not None:
             from fmpy import extract
             unzipped = extract(str(built), os.path.join(tmp, "unzipped"))
