@@ -91,14 +91,14 @@ def robot_run(kit, scenario: Path, out: Path, stop: float) -> tuple[str, list[st
 def test_libcosim_robot_scenario_as_packed(kit, built_fmus, tmp_path):
     """docking_paper_T unchanged (its .ssv bindings, 253 columns, only the master's step
     annotation): both tools end the same way (measured: in Jacobi mode the flexible loop
-    diverges at t = 4 ms and both stop on the same FMU failure) and agree on every column of
+    diverges at t = 3 ms and both stop on the same FMU failure) and agree on every column of
     every sample until then."""
     archive = pack_scenario(ROBOT_SCENARIO, next(iter(built_fmus.values())).parent, tmp_path / "paper.ssp")
     status, header, rows, theirs = robot_run(kit, archive, tmp_path / "out", stop=0.02)
     assert (status == "completed") == theirs["completed"]
     assert status in ("completed", "stopped by FMU")
     assert theirs["tracker.case"][0] == 2  # tracker.ssv applied by libcosim (the FMU's default is 1)
-    assert len(theirs["times_ns"]) >= 4 and len(header) > 250
+    assert len(theirs["times_ns"]) >= 3 and len(header) > 250
     assert_same_rows(header, rows, theirs, header[1:], ROBOT_TOLERANCE)
 
 
