@@ -1,7 +1,7 @@
 """Closed loops of a tracking law and the rigid plant (xi frozen at zero), for the tests.
 
 `run_discrete`: the law sampled every T and held (zero-order hold), the plant advanced by
-`fsr.plant.PlantModel.advance` (RK4) over each sample. `run_continuous`: the law evaluated
+`fsr.plant.PlantModel.advance` (DOP853) over each sample. `run_continuous`: the law evaluated
 at every stage of scipy's solve_ivp (DOP853, tight tolerances), i.e. in continuous time.
 """
 from __future__ import annotations
