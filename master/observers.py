@@ -24,6 +24,7 @@ import re
 import sys
 import time as clock
 from collections.abc import Collection, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -62,6 +63,18 @@ class Observer:
     def metrics(self) -> dict:
         """What this observer measured, for summary.json."""
         return {}
+
+
+@contextmanager
+def naming(path: Path):
+    """An OSError raised while the block writes to `path` names it (a write to a full disk
+    says nothing of the file)."""
+    try:
+        yield
+    except OSError as error:
+        if error.filename is not None:
+            raise
+        raise OSError(error.errno, error.strerror, str(path)) from error
 
 
 def select_columns(variables: Sequence[str], patterns: Sequence[str], option: str) -> list[int]:
@@ -139,11 +152,12 @@ class CsvWriter(Observer):
         self._file.close()
 
     def _flush(self) -> None:
-        if self._count:
-            self._file.write(csv_lines(self._block[:self._count]))
-            self.rows_written += self._count
-            self._count = 0
-        self._file.flush()
+        with naming(self.path):
+            if self._count:
+                self._file.write(csv_lines(self._block[:self._count]))
+                self.rows_written += self._count
+                self._count = 0
+            self._file.flush()
         self._flushed_at = clock.monotonic()
 
     def metrics(self):
@@ -280,7 +294,8 @@ class SummaryWriter(Observer):
         summary = summary_document(self._system, self._experiment, outcome, self.sources, self.parameters)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         temporary = self.path.with_suffix(".json.tmp")
-        temporary.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        with naming(temporary):
+            temporary.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
         os.replace(temporary, self.path)
 
 

@@ -112,3 +112,12 @@ def test_info_of_an_fmu_says_what_it_is(built_fmus, tmp_path):
     assert f"version: {master.__version__}" in done.stdout
     assert f"generation tool: fsr-cosim {master.__version__} with PythonFMU" in done.stdout
     assert "annotation fsr-cosim: Build version=" in done.stdout and "digest=" in done.stdout
+
+
+def test_a_full_disk_is_bad_input_naming_the_file(archive, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "results.csv").symlink_to("/dev/full")  # every write fails with ENOSPC
+    done = master_command("run", str(archive), "--out", str(out), "--quiet", cwd=tmp_path)
+    assert done.returncode == 2
+    assert done.stderr == f"master: {out / 'results.csv'}: no space left on device\n"
