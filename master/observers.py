@@ -125,8 +125,9 @@ class CsvWriter(Observer):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
         names = ["time"] + [variables[i] for i in self._columns]
-        self._file.write((",".join(f'"{name}"' for name in names) + "\n").encode("utf-8"))
-        self._file.flush()
+        with naming(self.path):
+            self._file.write((",".join(f'"{name}"' for name in names) + "\n").encode("utf-8"))
+            self._file.flush()
 
     def on_step(self, time, values):
         if self._row % self.every == 0:
@@ -149,7 +150,8 @@ class CsvWriter(Observer):
             self._block[self._count] = self._last_row
             self._count += 1
         self._flush()
-        self._file.close()
+        with naming(self.path):
+            self._file.close()
 
     def _flush(self) -> None:
         with naming(self.path):
