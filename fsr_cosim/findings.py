@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import flight
 from .figures import bursting_figure, read_run, run_figures
 from .runs import RunRequest, run_apart
 from .stability import DEFAULT_VARIANTS
@@ -172,12 +173,15 @@ def map_table(out: Path) -> str:
 
 
 def draw_figures(repo: Path, out: Path) -> None:
-    """The paper-like figures (as `master report`) and the map's figure, into docs/figures."""
+    """The paper-like figures (as `master report`), the map's figure and the flight studies'
+    sweep figures (flight_<study>.png), into docs/figures."""
     figures = repo / "docs" / "figures"
     for name in ("docking_case1", "docking_case2"):
         run_figures(read_run(out / name), figures)
     bursting_figure(read_run(out / "bursting"), read_run(out / "bursting_fine"), figures / "fig3_bursting.png")
     (figures / MAP_PNG).write_bytes((out / "map" / MAP_PNG).read_bytes())
+    for name, path in flight.figure_paths(out / "flight").items():
+        (figures / f"flight_{name}.png").write_bytes(path.read_bytes())
 
 
 def write_findings(repo: Path, out: Path, jobs: int = 2, run: bool = True) -> Path:
@@ -191,6 +195,7 @@ def write_findings(repo: Path, out: Path, jobs: int = 2, run: bool = True) -> Pa
         run_apart([r.request(ssp, out) for r in runs], jobs)
         make_map(ssp / "docking_case2.ssp", DEFAULT_VARIANTS, MAP_SETTINGS, out / "map", workers=jobs,
                  progress=sys.stderr.isatty())
+        flight.run_studies(ssp, out / "flight", jobs, progress=sys.stderr.isatty())
     draw_figures(repo, out)
     template = (repo / "docs" / "findings.template.md").read_text(encoding="utf-8")
     text = (template.replace("{{SCENARIOS}}", table(SCENARIO_RUNS, out))
@@ -198,6 +203,8 @@ def write_findings(repo: Path, out: Path, jobs: int = 2, run: bool = True) -> Pa
             .replace("{{LOOP_GAIN}}", loop_gain_table())
             .replace("{{MAP}}", map_table(out))
             .replace("{{BURST_MEANS}}", burst_mean_table(out)))
+    for placeholder, rows in flight.tables(out / "flight").items():
+        text = text.replace(placeholder, rows)
     document = repo / "docs" / "findings.md"
     document.write_text(text, encoding="utf-8")
     return document

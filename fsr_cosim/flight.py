@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .runs import RunRequest
-from .sweep import SWEEP_JSON, SWEEP_PNG, BisectSpec, sweep
+from .sweep import SWEEP_JSON, SWEEP_PNG, BisectSpec, dask_client, sweep_on
 
 SCENARIO = "docking_case2"
 DELAY_TOLERANT = ("tracker.delay_compensation=1",)
@@ -64,9 +64,10 @@ STUDIES = (
 
 def run_studies(ssp: Path, out: Path, workers: int, progress: bool = False,
                 studies: Sequence[Study] = STUDIES) -> None:
-    """Every study's sweep into out/<study name>/."""
-    for study in studies:
-        sweep(study.request(ssp), study.vary, study.bisect, out / study.name, workers, progress=progress)
+    """Every study's sweep into out/<study name>/, on one local Dask cluster."""
+    with dask_client(workers, None) as client:
+        for study in studies:
+            sweep_on(client, study.request(ssp), study.vary, study.bisect, out / study.name, progress)
 
 
 def read_study(out: Path, name: str) -> dict | None:

@@ -319,13 +319,20 @@ def _write_run(folder: Path, result: ProbeResult) -> None:
 def sweep(base: RunRequest, vary: Sequence[tuple[str, tuple[str, ...]]], bisect: BisectSpec | None,
           out: Path, workers: int | None = None, scheduler: str | None = None,
           progress: bool = True) -> list[Line]:
-    """Run the sweep and write sweep.csv, sweep.json and sweep.png into `out`."""
+    """Run the sweep on a Dask client of its own and write sweep.csv, sweep.json and sweep.png
+    into `out`."""
     if bisect is not None and bisect.key in dict(vary):
         raise SspError([Problem(f"--bisect {bisect.key}", "the bisected key is also varied")])
+    with dask_client(workers, scheduler) as client:
+        return sweep_on(client, base, vary, bisect, out, progress)
+
+
+def sweep_on(client, base: RunRequest, vary: Sequence[tuple[str, tuple[str, ...]]], bisect: BisectSpec | None,
+             out: Path, progress: bool = True) -> list[Line]:
+    """`sweep` on a given Dask client (several sweeps can share one cluster)."""
     lines = grid_lines(base, vary, bisect)
     out.mkdir(parents=True, exist_ok=True)
-    with dask_client(workers, scheduler) as client:
-        run_lines(client, lines, bisect.key if bisect else None, out, "sweep", progress)
+    run_lines(client, lines, bisect.key if bisect else None, out, "sweep", progress)
     write_sweep(lines, [key for key, _ in vary], bisect, base, out)
     return lines
 
