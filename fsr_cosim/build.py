@@ -11,8 +11,8 @@ FMUs built from other sources never share a module in one process (a host that l
 FMUs, or an FMU and the project itself, keeps each one's code apart). The plant's compiled
 kernel (`fsr.native`: Eq. (19) and its time steps in C, generated from robot.py) is compiled
 into that copy, so that the FMUs carry it and the source tree stays as it is. With no C
-compiler the FMUs are built without it and run the same model in numpy (the plant about eight
-times slower); `build_fmus` then warns, saying why.
+compiler the FMUs are built without it and run the same model in numpy (the plant alone about
+twenty times slower); `build_fmus` then warns, saying why.
 
 A BuildError is a master.errors.MasterError: what fails a build is its input (a broken FMU
 script, an invalid model description), so `master build` exits with the bad-input code 2.
@@ -128,7 +128,7 @@ def build_kernel(package: Path) -> str | None:
         return None
     last_line = (result.stderr.strip().splitlines() or ["no message"])[-1]
     return (f"the plant's compiled kernel was not built ({last_line}); the plant FMU will run "
-            "the same model in numpy, about eight times slower")
+            "the same model in numpy, about twenty times slower")
 
 
 def warn_on_stderr(message: str) -> None:
