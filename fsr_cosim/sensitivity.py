@@ -26,7 +26,6 @@ Units: SI throughout; T [s]; radii per sample unless a name says otherwise.
 from __future__ import annotations
 
 import copy
-import math
 from collections import deque
 from dataclasses import dataclass, replace
 
@@ -38,7 +37,7 @@ from fsr.plant import DEFAULT_H_MAX, PlantModel
 from fsr.robot import N_Q, N_RIGID, Robot, RobotParameters, paper_initial_state
 from fsr.target import Eq66Trajectory
 from fsr.tracking import Measurement, TrackerSettings, TrackingLaw
-from fsr.vibration import (N_E, N_X, LqrSettings, RiccatiSolver, VibrationController,
+from fsr.vibration import (N_E, LqrSettings, RiccatiSolver, VibrationController,
                            design_matrices, spectral_radius, state_space, zero_order_hold)
 
 #: the tracker of docking_case2 (ssp/make_scenarios.py FINAL_TRACKER)
@@ -46,7 +45,6 @@ FINAL_TRACKER = TrackerSettings(algorithm=2, case=2, eps_sat=0.02, tip_accelerat
 #: the LQR of docking_case2: Eq. (59) compensation, Eq. (64) design model, Eq. (72) weights
 FINAL_LQR = LqrSettings(compensation=2, design_model=1)
 T_PAPER = 1e-3  # [s]
-EI_DESIGN = RobotParameters().EI1  # [N m^2]
 
 
 def robot_with(ei_factor: float = 1.0, m3: float | None = None) -> Robot:

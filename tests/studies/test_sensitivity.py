@@ -12,9 +12,9 @@ from fsr.robot import Robot
 from fsr.vibration import LqrSettings, design_matrices, state_space, zero_order_hold
 from fsr_cosim.sensitivity import (JACOBI, Coupling, SampledLoop, cancellation_residual,
                                    closed_loop_rates, critical_ei_factor, delayed_elastic_radius,
-                                   delayed_saturation_radius, design_frequencies,
-                                   design_model_rate, elastic_loop_radius, robot_with,
-                                   stiffness_left)
+                                   delayed_saturation_radius, design_frequencies, design_gain,
+                                   design_model_rate, elastic_loop_radius, plant_elastic_pair,
+                                   radius_along, robot_with, start_point, stiffness_left)
 
 T = 1e-3
 DESIGN = Robot()
@@ -58,7 +58,6 @@ def test_the_lqr_cancels_all_but_half_a_percent_of_the_stiffness_in_two_directio
     mu = stiffness_left(DESIGN)
     assert mu[0] == pytest.approx(0.0048, abs=2e-4) and mu[1] == pytest.approx(0.0059, abs=2e-4)
     assert 1.0 - critical_ei_factor(0.98, 1.0) == pytest.approx(mu[0], abs=3e-4)
-    from fsr_cosim.sensitivity import design_gain, plant_elastic_pair, start_point
     q_r, qd_r = start_point()
     gain = design_gain(DESIGN, q_r, qd_r, np.zeros(6), T)[0]
     Ahat, Bhat = plant_elastic_pair(robot_with(0.975), q_r, qd_r, np.zeros(6), T)
@@ -208,7 +207,9 @@ def test_eq64_has_a_spurious_instability_that_grows_with_the_angular_rates():
 def test_the_riccati_failure_is_that_eigenvalue_times_T_reaching_50():
     """At the sample where the late-tracker run's Riccati solve failed the joint rates had
     reached 8.5 and -34 rad/s: Eq. (64)'s eigenvalue is 5e4 /s, e^(lambda T) ~ 1e22, and
-    scipy rejects the pencil; the same state with the Eq. (62)-(63) model solves."""
+    scipy rejects the pencil; the same state with the Eq. (62)-(63) model solves. (The
+    failed solve is the symptom: the late-tracker run with the Eq. 62-63 model diverges
+    too, at 1.58 s.)"""
     q_r, qd_r, u_r = DELAYED_AT_1_744
     assert design_model_rate(DESIGN, q_r, qd_r, u_r, 1) * T > 45.0
     Q, R = LqrSettings().weights()
@@ -230,3 +231,30 @@ def test_a_half_rate_lqr_fails_by_its_held_compensation(loops):
     resynchronised = loops(coupling=Coupling(lqr_rate=2), resynchronised=True)
     assert resynchronised.radius(resynchronised.initial_state()) < 1.003
     assert elastic_loop_radius(DESIGN, DESIGN, T=2e-3) < 0.999
+
+
+# ---------------------------------------------------------------------------- along the manoeuvre
+def test_a_light_payload_over_accelerates_the_open_loop_joints_and_eq64_follows():
+    """Case 2 prescribes th0..th2 open loop (Eq. 70); the tracker's computed torque assumes
+    m3 = 2 kg, so with 0.99 kg the arms turn faster (th2' at 2.0 s: -0.35 against -0.25
+    rad/s) and Eq. (64)'s spurious eigenvalue at 2.0 s is about 1560 /s against 970 /s (the
+    run fails at 2.03 s, just after the switch of Eq. 70 at t_f / 2; with the Eq. 62-63
+    model the same plant runs on)."""
+    states = {}
+    for m3 in (2.0, 0.99):
+        loop = SampledLoop(plant=robot_with(1.0, m3))
+        states[m3] = loop.run(loop.initial_state(), 2000)
+    rate = {m3: design_model_rate(DESIGN, s.q[:6], s.qd[:6], np.zeros(6), 1) for m3, s in states.items()}
+    assert states[2.0].qd[4] == pytest.approx(-0.255, abs=0.01)
+    assert states[0.99].qd[4] == pytest.approx(-0.352, abs=0.01)
+    assert rate[2.0] == pytest.approx(973.0, rel=0.03)
+    assert rate[0.99] == pytest.approx(1558.0, rel=0.03)
+
+
+def test_the_late_tracker_loop_grows_as_the_manoeuvre_speeds_up():
+    """--delay tracker=1: the whole loop's local radius is 1.016 per sample at 1.5 s (the
+    bounded chatter of the saturation band) and 2.8 at 1.74 s, where the run fails."""
+    loop = SampledLoop(coupling=Coupling(tracker_delay=1))
+    (_, early), (_, late) = radius_along(loop, [1.5, 1.74])
+    assert 1.005 < early < 1.03
+    assert late > 2.0
