@@ -179,6 +179,23 @@ def test_one_sample_of_lag_leaves_two_percent_of_the_joint_load():
             assert 0.01 * scale < np.linalg.norm(residual) < 0.03 * scale
 
 
+def test_two_percent_of_the_joint_load_moves_the_tips_more_than_a_sample_of_the_run():
+    """The free-floating elastic masses are small (M_e* down to 5.5e-5, functions 2/3 and
+    4/5 nearly alike): the one-sample lag residual of the second sample, through the plant's
+    Bhat, moves the tips by 14 and 20 mm, three to four times what they move in that
+    sample of the run (-4.4, -5.3 mm)."""
+    loop = SampledLoop()
+    states = [loop.initial_state()]
+    loop.run(states[0], 2, states.append)
+    s = states[1]
+    lag = cancellation_residual(loop, s, states[0])[0]
+    Bhat = plant_elastic_pair(loop.plant_robot, s.q[:6], s.qd[:6], np.zeros(6), T)[1]
+    kick = loop.plant_robot.tip_deflections(np.concatenate([np.zeros(6), (Bhat @ lag)[:10]]))
+    run = loop.plant_robot.tip_deflections(states[2].q) - loop.plant_robot.tip_deflections(s.q)
+    assert kick == pytest.approx([0.01426, 0.02037], rel=0.02)
+    assert np.all(np.abs(kick) > 2.5 * np.abs(run))
+
+
 def test_the_late_tracker_chatters_inside_the_saturation_band():
     """Delayed by one sample, a channel of the modified tracker inside |z| < eps_sat has
     r^2 - r + g T = 0, g = alpha/2 + delta_i/eps_sat: with delta_i T = eps_sat (the paper's
