@@ -347,9 +347,9 @@ class SampledLoop:
             columns.append((self.map(state, up) - self.map(state, down)) / (2.0 * h))
         return np.stack(columns, axis=1)
 
-    def radius(self, state: LoopState) -> float:
-        """Spectral radius of `jacobian` (per lqr_rate samples)."""
-        return float(np.abs(np.linalg.eigvals(self.jacobian(state))).max())
+    def radius(self, state: LoopState, relative_step: float = 1e-7) -> float:
+        """Spectral radius of `jacobian` (per lqr_rate samples), with its difference step."""
+        return float(np.abs(np.linalg.eigvals(self.jacobian(state, relative_step))).max())
 
 
 def radius_along(loop: SampledLoop, times, state: LoopState | None = None) -> list[tuple[float, float]]:

@@ -138,21 +138,26 @@ def test_three_times_stiffer_arms_fail_through_the_start_transient(loops):
 
 # ---------------------------------------------------------------------------- computation delay
 def test_a_late_lqr_leaves_the_joint_torque_changes_uncancelled(loops):
-    """--delay lqr=1: the whole loop grows 2.04x per sample at the start (divergence in
-    2 ms); with only the feedback late (compensation formed from the torques the plant
-    gets: `resynchronised`) 1.023; the elastic loop alone with a late gain 1.0006."""
+    """--delay lqr=1: the whole loop grows by far more than 1 per sample at the start
+    (divergence in 2 ms; 1.6 to 19 by the difference step: the first sample, without
+    vibration control, is far from linear); with only the feedback late (compensation
+    formed from the torques the plant gets: `resynchronised`) 1.03; the elastic loop alone
+    with a late gain 1.0006."""
     late = loops(coupling=Coupling(lqr_delay=1))
-    assert late.radius(late.initial_state()) == pytest.approx(2.04, abs=0.05)
+    for relative_step in (1e-5, 1e-6, 1e-7):
+        assert late.radius(late.initial_state(), relative_step) > 1.5
     resynchronised = loops(coupling=Coupling(lqr_delay=1), resynchronised=True)
-    assert 1.0 < resynchronised.radius(resynchronised.initial_state()) < 1.03
+    # a difference step of 1e-6: converged here (1.029 at 1e-5, 1.026 at 1e-6; 1e-7 is rounding)
+    assert 1.0 < resynchronised.radius(resynchronised.initial_state(), 1e-6) < 1.03
     assert 1.0 < delayed_elastic_radius(DESIGN, DESIGN) < 1.001
 
 
 def test_jacobi_is_the_late_compensation_too(loops):
     jacobi = loops(coupling=JACOBI)
-    assert jacobi.radius(jacobi.initial_state()) == pytest.approx(1.32, abs=0.03)
+    for relative_step in (1e-5, 1e-6, 1e-7):
+        assert jacobi.radius(jacobi.initial_state(), relative_step) > 1.3
     resynchronised = loops(coupling=JACOBI, resynchronised=True)
-    assert resynchronised.radius(resynchronised.initial_state()) < 1.03
+    assert resynchronised.radius(resynchronised.initial_state(), 1e-6) < 1.03
 
 
 def test_a_late_tracker_keeps_the_cancellation_and_the_loop_at_the_start(loops):
@@ -240,11 +245,12 @@ def test_the_riccati_failure_is_that_eigenvalue_times_T_reaching_50():
 
 # ---------------------------------------------------------------------------- LQR rate
 def test_a_half_rate_lqr_fails_by_its_held_compensation(loops):
-    """--rate lqr=2: over two samples the whole loop grows 1.58x (divergence at 7 ms); with
+    """--rate lqr=2: over two samples the whole loop grows 1.4-1.6x (divergence at 7 ms); with
     the compensation formed every sample and only the feedback held, 1.0017 (the rigid
     integrators); the LQR alone at 2 ms on the elastic subsystem is stable (0.9979)."""
     half = loops(coupling=Coupling(lqr_rate=2))
-    assert half.radius(half.initial_state()) == pytest.approx(1.576, abs=0.03)
+    for relative_step in (1e-5, 1e-6, 1e-7):
+        assert half.radius(half.initial_state(), relative_step) > 1.35
     resynchronised = loops(coupling=Coupling(lqr_rate=2), resynchronised=True)
     assert resynchronised.radius(resynchronised.initial_state()) < 1.003
     assert elastic_loop_radius(DESIGN, DESIGN, T=2e-3) < 0.999
