@@ -29,6 +29,8 @@ DELAYED_AT_1_744 = (
     np.array([5.028678297, 3.918413841, 0.2166433817, 8.514430438, -33.57941558, -0.7996033667]),
     np.array([-90.6612664, -273.6404524, 0.1308996939, 0.1963495408, -0.1308996939, -20.62476141]))
 
+pytestmark = pytest.mark.slow  # linearisations of the whole sampled loop: tens of seconds
+
 
 # ---------------------------------------------------------------------------- model error, EI
 def test_softer_arms_than_designed_cross_the_unit_circle_half_a_percent_below_the_design():
