@@ -22,6 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from fmpy.validation import validate_fmu
+from fsr import lqr_native
 from pythonfmu.builder import FmuBuilder
 
 from .errors import MasterError
@@ -75,7 +76,7 @@ def build_fmus(repo_root: Path, out_dir: Path, names: list[str] | None = None,
         raise BuildError(f"no FMU source for {', '.join(unknown)} in {fmus_dir}")
     out_dir.mkdir(parents=True, exist_ok=True)
     built = []
-    kernel_problem = build_kernel(fmus_dir)
+    kernel_problem = lqr_native.build_in(fmus_dir, build_kernel(fmus_dir))
     if kernel_problem:
         warn(kernel_problem)
     for name in names or list(sources):

@@ -26,6 +26,13 @@ fall below RICCATI_TOLERANCE and Ahat - Bhat Kgain must be Schur stable (a Lyapu
 certificate, see `lyapunov_certificate`, else the eigenvalues), else (and at the first
 sample) scipy's solve_discrete_are is used and its solution checked the same way. The
 spectral radius of the closed loop, a diagnostic, is computed only when it is asked for.
+
+When the compiled kernel (`fsr.lqr_native`) is built, VibrationController runs the whole
+sample in it: the same steps and acceptance test, with two differences of method that
+give the same answers to rounding (tests/lqr): the ZOH exponential is a Pade
+approximant with scaling and squaring of its own, and a warm-started Newton solution
+whose Lyapunov certificate fails is not tried on its eigenvalues: the sample goes to
+scipy instead. This module stays the reference and the fallback.
 """
 from __future__ import annotations
 
@@ -37,6 +44,7 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
 
+from . import lqr_native
 from .partition import Partition
 from .robot import N_RIGID, Robot
 from .vibration_model import DesignModel
@@ -322,10 +330,7 @@ class RiccatiSolver:
 
     def _scipy(self, AB) -> RiccatiSolution:
         Ahat, Bhat = AB[:, :N_X], AB[:, N_X:]
-        try:
-            Khat = scipy.linalg.solve_discrete_are(Ahat, Bhat, self.Q, self.R)
-        except (np.linalg.LinAlgError, ValueError) as error:
-            raise LqrNumericalError(f"Riccati equation (57) unsolvable: {error}") from error
+        Khat = reference_solution(Ahat, Bhat, self.Q, self.R)
         residual, gain = riccati_residual(AB, self.Q, self.R, Khat)
         size = relative_residual(residual, Khat)
         if not np.isfinite(size):
@@ -338,28 +343,36 @@ class RiccatiSolver:
                                sharpened.residual, sharpened.newton_steps, True)
 
 
+def reference_solution(Ahat, Bhat, Q, R) -> np.ndarray:
+    """Khat (20, 20) of Eq. (57) by scipy's solve_discrete_are (the reference solver)."""
+    try:
+        return scipy.linalg.solve_discrete_are(Ahat, Bhat, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as error:
+        raise LqrNumericalError(f"Riccati equation (57) unsolvable: {error}") from error
+
+
 # ---------------------------------------------------------------------------- sensors, actuators
 class Collocation:
     """The sensors (Eq. 11) and actuators (Eqs. 16, A7-A8) of one robot's arms."""
 
     def __init__(self, robot: Robot):
         arms = robot.arms
-        self._sensor_inverse = [np.linalg.inv(arm.Phi_st) for arm in arms]   # (5, 5) each
+        self.sensor_inverse = [np.linalg.inv(arm.Phi_st) for arm in arms]   # (5, 5) each
         inverse = scipy.linalg.block_diag(*[np.linalg.inv(arm.ddPhi_st.T) for arm in arms])
         slopes = scipy.linalg.block_diag(*[arm.dPhi_L[:, None] for arm in arms])  # Phi_i'(L_i)
-        self._actuator_inverse = inverse                  # (10, 10): G_1^-1, G_2^-1
-        self._joint_load = inverse @ slopes               # (10, 2): G_i^-1 Phi_i'(L_i)
+        self.actuator_inverse = inverse                  # (10, 10): G_1^-1, G_2^-1
+        self.joint_load = inverse @ slopes               # (10, 2): G_i^-1 Phi_i'(L_i)
 
     def modal_state(self, w1, w2, w1d, w2d) -> np.ndarray:
         """x = [xi1, xi2, xi1', xi2'] (20,) from the readings w_i = Phi_st,i xi_i (5,) [m]
         and their rates [m/s], Eq. (11)."""
-        S1, S2 = self._sensor_inverse
+        S1, S2 = self.sensor_inverse
         return np.concatenate([S1 @ w1, S2 @ w2, S1 @ w1d, S2 @ w2d])
 
     def moments(self, Q_e, M_joint) -> np.ndarray:
         """tau (10,) [N m] with G_i tau_i = Q_e,i + Phi_i'(L_i) M_{i+1}: Q_e (10,), M_joint =
         [M2, M3] [N m] the tracker's joint torques."""
-        return self._actuator_inverse @ Q_e + self._joint_load @ M_joint
+        return self.actuator_inverse @ Q_e + self.joint_load @ M_joint
 
 
 # ---------------------------------------------------------------------------- the controller
@@ -385,12 +398,20 @@ class LqrOutput:
 class VibrationController:
     """The LQR of Secs. V-VI with its state between samples (warm start, gain in use)."""
 
-    def __init__(self, robot: Robot, settings: LqrSettings, design: DesignModel | None = None):
+    def __init__(self, robot: Robot, settings: LqrSettings, design: DesignModel | None = None,
+                 native: bool = True):
+        """native: run the samples in the compiled kernel when it is built (False: numpy)."""
         self.settings = settings
-        self.design = design or DesignModel(robot)
+        self.design = design or DesignModel.cached(robot)
         self.collocation = Collocation(robot)
         Q, R = settings.weights()
         self.riccati = RiccatiSolver(Q, R)
+        self.native = lqr_native.load(
+            self.design, self.collocation, Q, R, design_model=settings.design_model,
+            compensation=settings.compensation, state_source=settings.state_source,
+            tolerance=RICCATI_TOLERANCE, newton_steps=NEWTON_STEPS,
+            doubling_steps=DOUBLING_STEPS, extrapolation_points=EXTRAPOLATION_POINTS,
+        ) if native and settings.enabled else None
         self._gain_time: float | None = None
         self._solution: RiccatiSolution | None = None  # of the gain in use
 
@@ -431,6 +452,8 @@ class VibrationController:
         if not self.settings.enabled:
             zero = np.zeros(N_E)
             return LqrOutput(zero, zero, zero, 0.0)
+        if self.native is not None:
+            return self._native_step(t, T, q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d)
         q_r, qd_r = q[:N_RIGID], qd[:N_RIGID]
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: reported below
             blocks = self.design.blocks(q_r, qd_r, self.design_acceleration(qdd_r, u_r))
@@ -443,3 +466,29 @@ class VibrationController:
         if not np.all(np.isfinite(tau)):
             raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
         return LqrOutput(tau, Q_er, Q_ee, self._solution.residual, self._solution)
+
+    def _native_step(self, t, T, q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d) -> LqrOutput:
+        """`step` in the compiled kernel; scipy's solution where no warm start is accepted."""
+        native = self.native
+        native.set_inputs(q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d)
+        update = self.gain_due(t, T)
+        code = native.step(t, T, update)
+        if code == lqr_native.NEEDS_REFERENCE:
+            Q, R = self.riccati.Q, self.riccati.R
+            code = native.reference(reference_solution(native.AB[:, :N_X], native.AB[:, N_X:], Q, R), t)
+            if code == lqr_native.NOT_FINITE:
+                raise LqrNumericalError("Riccati equation (57): scipy returned a non-finite Khat")
+            code = code or native.output()
+        if code == lqr_native.SINGULAR:
+            raise np.linalg.LinAlgError("a design-model mass matrix (M_r or M) or R + Bhat^T Khat "
+                                        "Bhat is singular (or not finite)")
+        if code == lqr_native.NOT_FINITE:
+            raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
+        if update:
+            self._gain_time = t
+            self._solution = RiccatiSolution(native.Khat.copy(), native.gain.copy(),
+                                             native.closed.copy(), native.residual,
+                                             native.newton_steps, native.used_reference)
+        outputs = native.outputs.copy()
+        return LqrOutput(outputs[:N_E], outputs[N_E:2 * N_E], outputs[2 * N_E:],
+                         self._solution.residual, self._solution)

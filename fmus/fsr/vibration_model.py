@@ -25,10 +25,18 @@ functions) and are set to zero (STRUCTURAL_ZERO). The remaining fit must reprodu
 samples to rounding (relative residual below FIT_TOLERANCE, checked); otherwise the
 structure above does not hold for the model and construction fails rather than hand out
 approximate blocks.
+
+The fit evaluates `partition()` FIT_SAMPLES times (about 0.1 s, more than a whole docking
+run of the compiled controller). `master build` therefore fits the paper's robot once and
+leaves the terms in CACHE, with the digest of everything they depend on (the robot
+parameters, the fit settings and the sources of the model); `DesignModel.cached(robot)`
+takes them from there when the digest is the robot's, and fits otherwise.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+from dataclasses import astuple, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -49,6 +57,12 @@ _PAIRS = [(i, j) for i in range(4) for j in range(i + 1, 4)]
 _ARGUMENTS = np.vstack([np.eye(4)] + [np.eye(4)[i] - np.eye(4)[j] for i, j in _PAIRS])
 _ANGLE_RATES = slice(2, N_RIGID)  # the velocity terms do not depend on x0', y0'
 _UPPER = np.triu_indices(N_RIGID - 2)
+
+_HERE = Path(__file__).resolve().parent
+#: where `master build` leaves the fitted terms of the default robot (see DesignModel.cached)
+CACHE = _HERE / "native" / "design_model.npz"
+#: the sources the fitted terms depend on
+_SOURCES = ("robot.py", "modal.py", "partition.py", "vibration_model.py")
 
 _N_ARGUMENTS = _ARGUMENTS.shape[0]
 _N_TRIG = 1 + 2 * _N_ARGUMENTS
@@ -116,6 +130,16 @@ class _Field:
     span: slice  # where the field lies in the flat vector of all entries
 
 
+def fit_digest(robot: Robot, samples: int = FIT_SAMPLES, seed: int = 0) -> str:
+    """The digest of what a fit depends on: the robot parameters, the fit settings and the
+    model's sources."""
+    digest = hashlib.sha256(repr((astuple(robot.parameters), samples, seed, FIT_TOLERANCE,
+                                  STRUCTURAL_ZERO)).encode())
+    for name in _SOURCES:
+        digest.update((_HERE / name).read_bytes())
+    return digest.hexdigest()
+
+
 class DesignModel:
     """Blocks of Eqs. (21)-(22) of one robot, evaluated from fitted coefficients.
 
@@ -125,6 +149,7 @@ class DesignModel:
 
     def __init__(self, robot: Robot, samples: int = FIT_SAMPLES, seed: int = 0):
         self.robot = robot
+        self.digest = fit_digest(robot, samples, seed)
         rng = np.random.default_rng(seed)
         q_r = np.column_stack([rng.normal(0.0, 10.0, (samples, 2)),
                                rng.uniform(-np.pi, np.pi, (samples, 4))])
@@ -153,6 +178,48 @@ class DesignModel:
             np.concatenate(column) for column in zip(*terms))
         self._n_entries = entry_start
         self._K = parts[0].K
+
+    @classmethod
+    def cached(cls, robot: Robot, path: Path = CACHE) -> "DesignModel":
+        """The model of robot from the terms saved at path when they were fitted to this robot
+        by the current sources (see fit_digest), else a new fit."""
+        if path.is_file():
+            with np.load(path) as saved:
+                if str(saved["digest"]) == fit_digest(robot):
+                    model = cls.__new__(cls)
+                    model.robot, model.digest = robot, str(saved["digest"])
+                    model._term_feature, model._term_entry, model._term_coefficient = (
+                        saved["feature"], saved["entry"], saved["coefficient"])
+                    model._fields = [_Field(str(name), tuple(int(n) for n in shape if n), slice(start, stop))
+                                     for name, shape, start, stop in zip(
+                                         saved["names"], saved["shapes"], saved["starts"], saved["stops"])]
+                    model._n_entries = int(saved["n_entries"])
+                    model._K = saved["K"]
+                    return model
+        return cls(robot)
+
+    def save(self, path: Path = CACHE) -> None:
+        """Write the fitted terms and their digest to path (an .npz) for `cached`."""
+        np.savez(path, digest=self.digest, feature=self._term_feature,
+                 entry=self._term_entry, coefficient=self._term_coefficient,
+                 names=[f.name for f in self._fields],
+                 shapes=[f.shape + (0,) * (2 - len(f.shape)) for f in self._fields],
+                 starts=[f.span.start for f in self._fields],
+                 stops=[f.span.stop for f in self._fields],
+                 n_entries=self._n_entries, K=self._K)
+
+    @property
+    def stiffness(self) -> np.ndarray:
+        """K (10, 10) of Eq. (14) [N/m..], the elastic block."""
+        return self._K
+
+    def terms(self):
+        """The fitted blocks as a compiled kernel evaluates them: (feature (t,), entry (t,),
+        coefficient (t,), {field name: offset in the flat entries}, number of entries), the
+        flat entries being sum over t of coefficient[t] features(...)[feature[t]] into
+        entry[entry[t]], each field row-major from its offset."""
+        return (self._term_feature, self._term_entry, self._term_coefficient,
+                {field.name: field.span.start for field in self._fields}, self._n_entries)
 
     def blocks(self, q_r, qd_r, qdd_r) -> Partition:
         """The Partition (Eqs. 21-22, Appendix B) at q_r (6,) [m, rad], qd_r (6,) [m/s, rad/s],
