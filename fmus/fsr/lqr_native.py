@@ -142,7 +142,8 @@ class _Model(ctypes.Structure):
                 ("stiffness", _doubles(N_E * N_E)), ("Q", _doubles(N_X * N_X)),
                 ("R", _doubles(N_E * N_E)), ("sensor_inverse", _doubles(2 * 25)),
                 ("actuator_inverse", _doubles(N_E * N_E)), ("joint_load", _doubles(N_E * 2)),
-                ("tolerance", ctypes.c_double), ("newton_steps", ctypes.c_int),
+                ("tolerance", ctypes.c_double), ("truncation_share", ctypes.c_double),
+                ("newton_steps", ctypes.c_int),
                 ("doubling_steps", ctypes.c_int), ("extrapolation_points", ctypes.c_int),
                 ("design_model", ctypes.c_int), ("compensation", ctypes.c_int),
                 ("state_source", ctypes.c_int)]
@@ -176,7 +177,8 @@ class NativeLqr:
     sample's [Ahat Bhat] (20, 30)."""
 
     def __init__(self, library: ctypes.CDLL, design, collocation, Q, R, *, design_model: int,
-                 compensation: int, state_source: int, tolerance: float, newton_steps: int,
+                 compensation: int, state_source: int, tolerance: float,
+                 truncation_share: float, newton_steps: int,
                  doubling_steps: int, extrapolation_points: int):
         feature, entry, coefficient, offsets, n_entries = design.terms()
         if n_entries > MAX_ENTRIES or extrapolation_points > MAX_HISTORY:
@@ -197,6 +199,7 @@ class NativeLqr:
         _fill(model.actuator_inverse, collocation.actuator_inverse)
         _fill(model.joint_load, collocation.joint_load)
         model.tolerance, model.newton_steps = tolerance, newton_steps
+        model.truncation_share = truncation_share
         model.doubling_steps, model.extrapolation_points = doubling_steps, extrapolation_points
         model.design_model, model.compensation, model.state_source = (
             design_model, compensation, state_source)

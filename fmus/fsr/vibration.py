@@ -59,6 +59,9 @@ RICCATI_TOLERANCE = 1e-10
 NEWTON_STEPS = 4
 #: squarings of the Stein doubling before the closed loop is declared not Schur stable
 DOUBLING_STEPS = 40
+#: the doubling of a Newton step stops once what it leaves out can add at most this share of
+#: the tolerance to the next Riccati residual (see `solve_stein`)
+TRUNCATION_SHARE = 1e-2
 #: Newton solutions through which the warm start is extrapolated (a cubic): in the docking
 #: manoeuvre it needs a Newton step at 4 % of the samples at T = 1e-4 s and 35 % at 1 ms
 #: (the line through the last two accepted solutions: 50 % and 100 %)
@@ -182,15 +185,21 @@ def relative_residual(residual, Khat) -> float:
     return float(np.sqrt(np.vdot(residual, residual) / np.vdot(Khat, Khat)))
 
 
-def solve_stein(Acl, W):
+def solve_stein(Acl, W, enough: float = 0.0):
     """X with X = Acl^T X Acl + W (20, 20), by doubling (X = sum_j Acl^jT W Acl^j);
-    None when Acl is not Schur stable (the powers of Acl do not decay)."""
+    None when Acl is not Schur stable (the powers of Acl do not decay).
+
+    The partial sum X_N of N = 2^j terms solves X_N - Acl^T X_N Acl = W - P^T W P with
+    P = Acl^N, so as a Newton step it leaves P^T W P, of Frobenius norm at most
+    ||P||_F^2 ||W||_F, in the next residual. The doubling stops when that bound falls below
+    `enough` [the units of W] (or ||P||_F^2 below 1e-18), after one more term."""
     X, power = W.copy(), Acl
+    floor = max(1e-18, enough / math.sqrt(np.vdot(W, W))) if enough > 0 else 1e-18
     for _ in range(DOUBLING_STEPS):
         X += power.T @ (X @ power)
         power = power @ power
         size = np.vdot(power, power)  # ||Acl^(2^j)||_F^2
-        if size < 1e-18:
+        if size < floor:
             return X + power.T @ (X @ power)
         if not size < 1e24:
             return None
@@ -212,7 +221,9 @@ def lyapunov_certificate(closed, Khat) -> bool:
     are tested by Cholesky (LAPACK dpotrf), W less an allowance for its rounding (Khat
     ~ 1e11 cancels to W ~ 1e4): the first-order bound of the two products and the
     difference, elementwise eps (21 |closed|^T |Khat| |closed| + |Khat|), in the Frobenius
-    norm. False proves nothing: the caller then looks at the eigenvalues.
+    norm, bounded in turn by eps (21 ||closed||_F^2 + 1) ||Khat||_F (|| |X| ||_F = ||X||_F
+    and the norm is submultiplicative; at a solution here about 0.3 against W >= 1e4).
+    False proves nothing: the caller then looks at the eigenvalues.
 
     Why it holds at a Riccati solution: with S = R + Bhat^T Khat Bhat and the gain
     Kgain = S^-1 Bhat^T Khat Ahat of Eq. (56) (so Bhat^T Khat Ahat = S Kgain), and Res of
@@ -227,10 +238,7 @@ def lyapunov_certificate(closed, Khat) -> bool:
     if _dpotrf(Khat)[1] != 0:
         return False
     W = Khat - closed.T @ (Khat @ closed)
-    magnitude, weights = np.abs(closed), np.abs(Khat)
-    bound = magnitude.T @ (weights @ magnitude)
-    W.flat[::N_X + 1] -= _EPS * (21.0 * math.sqrt(np.vdot(bound, bound))
-                                 + math.sqrt(np.vdot(weights, weights)))
+    W.flat[::N_X + 1] -= _EPS * (21.0 * np.vdot(closed, closed) + 1.0) * math.sqrt(np.vdot(Khat, Khat))
     return _dpotrf(W)[1] == 0
 
 
@@ -322,7 +330,8 @@ class RiccatiSolver:
                 return solution if stable else None
             if step == NEWTON_STEPS:
                 return None
-            delta = solve_stein(closed, residual)
+            delta = solve_stein(closed, residual,
+                                TRUNCATION_SHARE * self.tolerance * math.sqrt(np.vdot(Khat, Khat)))
             if delta is None:
                 return None
             Khat = Khat + delta
@@ -409,7 +418,7 @@ class VibrationController:
         self.native = lqr_native.load(
             self.design, self.collocation, Q, R, design_model=settings.design_model,
             compensation=settings.compensation, state_source=settings.state_source,
-            tolerance=RICCATI_TOLERANCE, newton_steps=NEWTON_STEPS,
+            tolerance=RICCATI_TOLERANCE, truncation_share=TRUNCATION_SHARE, newton_steps=NEWTON_STEPS,
             doubling_steps=DOUBLING_STEPS, extrapolation_points=EXTRAPOLATION_POINTS,
         ) if native and settings.enabled else None
         self._gain_time: float | None = None

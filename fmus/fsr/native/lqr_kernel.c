@@ -54,6 +54,7 @@ typedef struct {
     double actuator_inverse[NE * NE];     /* blockdiag(G_1^-1, G_2^-1), Eq. (A7) */
     double joint_load[NE * 2];            /* G_i^-1 Phi_i'(L_i) */
     double tolerance;                     /* relative residual of Eq. (57) */
+    double truncation_share;              /* of the tolerance, left to a Stein doubling */
     int newton_steps;
     int doubling_steps;
     int extrapolation_points;
@@ -83,8 +84,16 @@ typedef struct {
 const char *fsr_lqr_digest(void) { return FSR_LQR_DIGEST; }
 
 /* ------------------------------------------------------------------------- dense algebra */
+/* The products, where nearly all the time goes, in two versions: AVX2 with FMA where the
+ * processor has them (chosen when the library is loaded), and baseline x86-64. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define PRODUCT __attribute__((target_clones("arch=x86-64-v3", "default")))
+#else
+#define PRODUCT
+#endif
+
 /* C (m x n, ldc) = [C +] A (m x k, lda) B (k x n, ldb) */
-static void gemm(int m, int n, int k, const double *restrict A, int lda, const double *restrict B,
+PRODUCT static void gemm(int m, int n, int k, const double *restrict A, int lda, const double *restrict B,
                  int ldb, double *restrict C, int ldc, int accumulate)
 {
     for (int i = 0; i < m; ++i) {
@@ -101,28 +110,15 @@ static void gemm(int m, int n, int k, const double *restrict A, int lda, const d
     }
 }
 
-/* C (m x n) = A^T B for A (k x m, lda), B (k x n, ldb): the upper triangle only when m == n
- * and symmetric is set (the result is then mirrored) */
+/* C (m x n, ldc) = A^T B for A (k x m, lda), B (k x n, ldb), m, k <= NA */
 static void gemm_tn(int m, int n, int k, const double *restrict A, int lda, const double *restrict B,
-                    int ldb, double *restrict C, int ldc, int symmetric)
+                    int ldb, double *restrict C, int ldc)
 {
-    for (int i = 0; i < m; ++i)
-        for (int j = 0; j < n; ++j)
-            C[i * ldc + j] = 0.0;
-    for (int p = 0; p < k; ++p) {
-        const double *restrict a = A + p * lda;
-        const double *restrict b = B + p * ldb;
-        for (int i = 0; i < m; ++i) {
-            const double ai = a[i];
-            double *restrict c = C + i * ldc;
-            for (int j = symmetric ? i : 0; j < n; ++j)
-                c[j] += ai * b[j];
-        }
-    }
-    if (symmetric)
+    double At[NA * NA];
+    for (int p = 0; p < k; ++p)
         for (int i = 0; i < m; ++i)
-            for (int j = 0; j < i; ++j)
-                C[i * ldc + j] = C[j * ldc + i];
+            At[i * k + p] = A[p * lda + i];
+    gemm(m, n, k, At, k, B, ldb, C, ldc, 0);
 }
 
 static double sum_squares(int n, const double *a)
@@ -135,7 +131,7 @@ static double sum_squares(int n, const double *a)
 
 /* Solve A X = B in place (A n x n overwritten by its LU factors, B n x nrhs, ldb), partial
  * pivoting; 0, or 1 when A is singular. */
-static int lu_solve(int n, double *A, int nrhs, double *B, int ldb)
+PRODUCT static int lu_solve(int n, double *A, int nrhs, double *B, int ldb)
 {
     for (int j = 0; j < n; ++j) {
         int pivot = j;
@@ -163,13 +159,16 @@ static int lu_solve(int n, double *A, int nrhs, double *B, int ldb)
         }
     }
     for (int i = n - 1; i >= 0; --i) {
-        const double inverse = 1.0 / A[i * n + i];
-        for (int k = 0; k < nrhs; ++k) {
-            double s = B[i * ldb + k];
-            for (int p = i + 1; p < n; ++p)
-                s -= A[i * n + p] * B[p * ldb + k];
-            B[i * ldb + k] = s * inverse;
+        double *restrict row = B + i * ldb;
+        for (int p = i + 1; p < n; ++p) {
+            const double a = A[i * n + p];
+            const double *restrict solved = B + p * ldb;
+            for (int k = 0; k < nrhs; ++k)
+                row[k] -= a * solved[k];
         }
+        const double inverse = 1.0 / A[i * n + i];
+        for (int k = 0; k < nrhs; ++k)
+            row[k] *= inverse;
     }
     return 0;
 }
@@ -434,7 +433,7 @@ static int riccati_residual(const fsr_lqr_model *m, const double *AB, const doub
 {
     double KAB[NX * NA], W[NA * NA], S[NE * NE];
     gemm(NX, NA, NX, K, NX, AB, NA, KAB, NA, 0);
-    gemm_tn(NA, NA, NX, AB, NA, KAB, NA, W, NA, 1);
+    gemm_tn(NA, NA, NX, AB, NA, KAB, NA, W, NA);
     for (int i = 0; i < NE; ++i) {
         for (int j = 0; j < NE; ++j)
             S[i * NE + j] = m->R[i * NE + j] + W[(NX + i) * NA + NX + j];
@@ -472,24 +471,26 @@ static void closed_loop(const double *AB, const double *gain, double *closed)
         }
 }
 
-/* X = Acl^T X Acl + W by doubling into X (fsr.vibration.solve_stein); 0, or 1 when the
- * powers of Acl do not decay. */
-static int solve_stein(const fsr_lqr_model *m, const double *Acl, const double *W, double *X)
+/* X = Acl^T X Acl + W by doubling into X, stopped when ||Acl^N||_F^2 ||W||_F < enough
+ * (fsr.vibration.solve_stein); 0, or 1 when the powers of Acl do not decay. */
+static int solve_stein(const fsr_lqr_model *m, const double *Acl, const double *W, double enough,
+                       double *X)
 {
     double power[NX * NX], next[NX * NX], XP[NX * NX], update[NX * NX];
     memcpy(X, W, sizeof(double) * NX * NX);
     memcpy(power, Acl, sizeof power);
+    const double floor = enough > 0.0 ? fmax(1e-18, enough / sqrt(sum_squares(NX * NX, W))) : 1e-18;
     for (int step = 0; step < m->doubling_steps; ++step) {
         gemm(NX, NX, NX, X, NX, power, NX, XP, NX, 0);
-        gemm_tn(NX, NX, NX, power, NX, XP, NX, update, NX, 1);
+        gemm_tn(NX, NX, NX, power, NX, XP, NX, update, NX);
         for (int i = 0; i < NX * NX; ++i)
             X[i] += update[i];
         gemm(NX, NX, NX, power, NX, power, NX, next, NX, 0);
         memcpy(power, next, sizeof power);
         const double size = sum_squares(NX * NX, power);
-        if (size < 1e-18) {
+        if (size < floor) {
             gemm(NX, NX, NX, X, NX, power, NX, XP, NX, 0);
-            gemm_tn(NX, NX, NX, power, NX, XP, NX, update, NX, 1);
+            gemm_tn(NX, NX, NX, power, NX, XP, NX, update, NX);
             for (int i = 0; i < NX * NX; ++i)
                 X[i] += update[i];
             return 0;
@@ -503,21 +504,16 @@ static int solve_stein(const fsr_lqr_model *m, const double *Acl, const double *
 /* 1 only if closed (20 x 20) is proven Schur stable by Khat (fsr.vibration.lyapunov_certificate). */
 static int lyapunov_certificate(const double *closed, const double *K)
 {
-    double work[NX * NX], KC[NX * NX], W[NX * NX], magnitude[NX * NX], weights[NX * NX], bound[NX * NX];
+    double work[NX * NX], KC[NX * NX], W[NX * NX];
     memcpy(work, K, sizeof work);
     if (!positive_definite(NX, work))
         return 0;
     gemm(NX, NX, NX, K, NX, closed, NX, KC, NX, 0);
-    gemm_tn(NX, NX, NX, closed, NX, KC, NX, W, NX, 1);
-    for (int i = 0; i < NX * NX; ++i) {
+    gemm_tn(NX, NX, NX, closed, NX, KC, NX, W, NX);
+    for (int i = 0; i < NX * NX; ++i)
         W[i] = K[i] - W[i];
-        magnitude[i] = fabs(closed[i]);
-        weights[i] = fabs(K[i]);
-    }
-    gemm(NX, NX, NX, weights, NX, magnitude, NX, KC, NX, 0);
-    gemm_tn(NX, NX, NX, magnitude, NX, KC, NX, bound, NX, 1);
-    const double allowance = 2.220446049250313e-16 * (21.0 * sqrt(sum_squares(NX * NX, bound))
-                                                      + sqrt(sum_squares(NX * NX, weights)));
+    const double allowance = 2.220446049250313e-16 * (21.0 * sum_squares(NX * NX, closed) + 1.0)
+                             * sqrt(sum_squares(NX * NX, K));
     for (int i = 0; i < NX; ++i)
         W[i * NX + i] -= allowance;
     return positive_definite(NX, W);
@@ -545,7 +541,8 @@ static int newton(const fsr_lqr_model *m, fsr_lqr_state *s, const double *start,
             s->steps = step;
             return 1;
         }
-        if (step == m->newton_steps || solve_stein(m, closed, residual, delta))
+        if (step == m->newton_steps
+            || solve_stein(m, closed, residual, m->truncation_share * m->tolerance * sqrt(sum_squares(NX * NX, K)), delta))
             return 0;
         for (int i = 0; i < NX; ++i)
             for (int j = 0; j < NX; ++j)
