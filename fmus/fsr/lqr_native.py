@@ -205,6 +205,7 @@ class NativeLqr:
             design_model, compensation, state_source)
         self._state = state = _State()
         self.inputs = np.zeros(sum(size for _, size in INPUTS))
+        self._no_readings = np.zeros(5)
         self.outputs = np.zeros(3 * N_E)  # tau, Q_er, Q_ee
         self.Khat, self.gain = _view(state.Khat, (N_X, N_X)), _view(state.gain, (N_E, N_X))
         self.closed, self.AB = _view(state.closed, (N_X, N_X)), _view(state.AB, (N_X, N_A))
@@ -229,11 +230,9 @@ class NativeLqr:
     def set_inputs(self, q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d) -> None:
         """The sample's inputs (see INPUTS) into the input buffer; w1..w2d may be None when
         the state comes from q, qd."""
-        buffer = self.inputs
-        buffer[0:16], buffer[16:32], buffer[32:38], buffer[38:44], buffer[44:46] = (
-            q, qd, qdd_r, u_r, M_joint)
-        if w1 is not None:
-            buffer[46:51], buffer[51:56], buffer[56:61], buffer[61:66] = w1, w2, w1d, w2d
+        if w1 is None:
+            w1 = w2 = w1d = w2d = self._no_readings
+        np.concatenate((q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d), out=self.inputs)
 
     def step(self, t: float, T: float, update: bool) -> int:
         """One sample at t [s] with period T [s] on the inputs set; the gain recomputed when

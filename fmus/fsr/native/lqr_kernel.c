@@ -84,41 +84,82 @@ typedef struct {
 const char *fsr_lqr_digest(void) { return FSR_LQR_DIGEST; }
 
 /* ------------------------------------------------------------------------- dense algebra */
-/* The products, where nearly all the time goes, in two versions: AVX2 with FMA where the
- * processor has them (chosen when the library is loaded), and baseline x86-64. */
+/* The products, where nearly all the time goes: C = A B with B and C of a fixed row length
+ * (20 or 30), four rows of C at a time held in local rows (registers), in versions for
+ * AVX-512, for AVX2 with FMA and for baseline x86-64, chosen when the library is loaded. */
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define PRODUCT __attribute__((target_clones("arch=x86-64-v3", "default")))
+#define PRODUCT __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #else
 #define PRODUCT
 #endif
 
-/* C (m x n, ldc) = [C +] A (m x k, lda) B (k x n, ldb) */
-PRODUCT static void gemm(int m, int n, int k, const double *restrict A, int lda, const double *restrict B,
-                 int ldb, double *restrict C, int ldc, int accumulate)
+/* C (m x n) = A (m x k, lda) B (k x n), n <= NA a constant once inlined */
+static inline __attribute__((always_inline)) void product_rows(const int n, int m, int k,
+                                                               const double *restrict A, int lda,
+                                                               const double *restrict B, double *restrict C)
 {
-    for (int i = 0; i < m; ++i) {
-        double *restrict c = C + i * ldc;
-        if (!accumulate)
-            for (int j = 0; j < n; ++j)
-                c[j] = 0.0;
+    int i = 0;
+    for (; i + 4 <= m; i += 4) {
+        double c0[NA] = {0}, c1[NA] = {0}, c2[NA] = {0}, c3[NA] = {0};
         for (int p = 0; p < k; ++p) {
-            const double a = A[i * lda + p];
-            const double *restrict b = B + p * ldb;
-            for (int j = 0; j < n; ++j)
-                c[j] += a * b[j];
+            const double a0 = A[i * lda + p], a1 = A[(i + 1) * lda + p];
+            const double a2 = A[(i + 2) * lda + p], a3 = A[(i + 3) * lda + p];
+            const double *restrict b = B + p * n;
+            for (int j = 0; j < n; ++j) {
+                c0[j] += a0 * b[j];
+                c1[j] += a1 * b[j];
+                c2[j] += a2 * b[j];
+                c3[j] += a3 * b[j];
+            }
         }
+        for (int j = 0; j < n; ++j) {
+            C[i * n + j] = c0[j];
+            C[(i + 1) * n + j] = c1[j];
+            C[(i + 2) * n + j] = c2[j];
+            C[(i + 3) * n + j] = c3[j];
+        }
+    }
+    for (; i < m; ++i) {
+        double c0[NA] = {0};
+        for (int p = 0; p < k; ++p) {
+            const double a0 = A[i * lda + p];
+            const double *restrict b = B + p * n;
+            for (int j = 0; j < n; ++j)
+                c0[j] += a0 * b[j];
+        }
+        for (int j = 0; j < n; ++j)
+            C[i * n + j] = c0[j];
     }
 }
 
-/* C (m x n, ldc) = A^T B for A (k x m, lda), B (k x n, ldb), m, k <= NA */
-static void gemm_tn(int m, int n, int k, const double *restrict A, int lda, const double *restrict B,
-                    int ldb, double *restrict C, int ldc)
+/* C (m x 20) = A (m x k, lda) B (k x 20) */
+PRODUCT static void product20(int m, int k, const double *restrict A, int lda,
+                              const double *restrict B, double *restrict C)
 {
-    double At[NA * NA];
+    product_rows(NX, m, k, A, lda, B, C);
+}
+
+/* C (m x 30) = A (m x k, lda) B (k x 30) */
+PRODUCT static void product30(int m, int k, const double *restrict A, int lda,
+                              const double *restrict B, double *restrict C)
+{
+    product_rows(NA, m, k, A, lda, B, C);
+}
+
+/* At (m x k) = A^T for A (k x m, lda) */
+static void transpose(int m, int k, const double *restrict A, int lda, double *restrict At)
+{
     for (int p = 0; p < k; ++p)
         for (int i = 0; i < m; ++i)
             At[i * k + p] = A[p * lda + i];
-    gemm(m, n, k, At, k, B, ldb, C, ldc, 0);
+}
+
+/* C (20 x 20) = A^T B for A, B (20 x 20) */
+static void product20_tn(const double *A, const double *B, double *C)
+{
+    double At[NX * NX];
+    transpose(NX, NX, A, NX, At);
+    product20(NX, NX, At, NX, B, C);
 }
 
 static double sum_squares(int n, const double *a)
@@ -280,7 +321,7 @@ static int design_matrices(const fsr_lqr_model *m, const double *b, double *M, d
 static void augmented_product(const double *Y, const double *Z, double d, double *out)
 {
     /* [[Y_F, Y_G], [0, c]] [[Z_F, Z_G], [0, d]] = [[Y_F Z_F, Y_F Z_G + d Y_G], [0, c d]] */
-    gemm(NX, NA, NX, Y, NA, Z, NA, out, NA, 0);
+    product30(NX, NX, Y, NA, Z, out);
     if (d != 0.0)
         for (int i = 0; i < NX; ++i)
             for (int j = NX; j < NA; ++j)
@@ -431,9 +472,10 @@ static void zero_order_hold(const double *Kt, const double *Ct,
 static int riccati_residual(const fsr_lqr_model *m, const double *AB, const double *K,
                             double *residual, double *gain)
 {
-    double KAB[NX * NA], W[NA * NA], S[NE * NE];
-    gemm(NX, NA, NX, K, NX, AB, NA, KAB, NA, 0);
-    gemm_tn(NA, NA, NX, AB, NA, KAB, NA, W, NA);
+    double KAB[NX * NA], W[NA * NA], S[NE * NE], ABt[NA * NX];
+    product30(NX, NX, K, NX, AB, KAB);
+    transpose(NA, NX, AB, NA, ABt);
+    product30(NA, NX, ABt, NX, KAB, W);
     for (int i = 0; i < NE; ++i) {
         for (int j = 0; j < NE; ++j)
             S[i * NE + j] = m->R[i * NE + j] + W[(NX + i) * NA + NX + j];
@@ -481,16 +523,16 @@ static int solve_stein(const fsr_lqr_model *m, const double *Acl, const double *
     memcpy(power, Acl, sizeof power);
     const double floor = enough > 0.0 ? fmax(1e-18, enough / sqrt(sum_squares(NX * NX, W))) : 1e-18;
     for (int step = 0; step < m->doubling_steps; ++step) {
-        gemm(NX, NX, NX, X, NX, power, NX, XP, NX, 0);
-        gemm_tn(NX, NX, NX, power, NX, XP, NX, update, NX);
+        product20(NX, NX, X, NX, power, XP);
+        product20_tn(power, XP, update);
         for (int i = 0; i < NX * NX; ++i)
             X[i] += update[i];
-        gemm(NX, NX, NX, power, NX, power, NX, next, NX, 0);
+        product20(NX, NX, power, NX, power, next);
         memcpy(power, next, sizeof power);
         const double size = sum_squares(NX * NX, power);
         if (size < floor) {
-            gemm(NX, NX, NX, X, NX, power, NX, XP, NX, 0);
-            gemm_tn(NX, NX, NX, power, NX, XP, NX, update, NX);
+            product20(NX, NX, X, NX, power, XP);
+            product20_tn(power, XP, update);
             for (int i = 0; i < NX * NX; ++i)
                 X[i] += update[i];
             return 0;
@@ -508,8 +550,8 @@ static int lyapunov_certificate(const double *closed, const double *K)
     memcpy(work, K, sizeof work);
     if (!positive_definite(NX, work))
         return 0;
-    gemm(NX, NX, NX, K, NX, closed, NX, KC, NX, 0);
-    gemm_tn(NX, NX, NX, closed, NX, KC, NX, W, NX);
+    product20(NX, NX, K, NX, closed, KC);
+    product20_tn(closed, KC, W);
     for (int i = 0; i < NX * NX; ++i)
         W[i] = K[i] - W[i];
     const double allowance = 2.220446049250313e-16 * (21.0 * sum_squares(NX * NX, closed) + 1.0)
