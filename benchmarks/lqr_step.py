@@ -1,12 +1,15 @@
 """Per-sample cost of the vibration controller (issue 4), gains recomputed every sample.
 
 Replays 300 samples (T = 1 ms) of the LQR on the plant from Eq. (67) and times each part of
-fsr.vibration (design model, discretisation, Riccati, gain, compensation and moments), the
-whole VibrationController.step, and the FMU's doStep through FMPy (none of which computes the
-closed loop's spectral radius rho: timed apart, as the first read of it); then replays the first
-0.5 s of the docking scenario (the robot manoeuvring: the design point moves every sample)
-through VibrationController.step. Prints microseconds per
-sample (median) and the machine. Run: .venv/bin/python benchmarks/lqr_step.py [--threads N]
+the numpy path of fsr.vibration (design model, discretisation, Riccati, gain, compensation and
+moments), the whole VibrationController.step on the numpy path and on the compiled kernel
+(fsr.lqr_native, when built), and the FMU's doStep through FMPy (none of which computes the
+closed loop's spectral radius rho: timed apart, as the first read of it); then replays the
+first 0.5 s of the docking scenario (the robot manoeuvring: the design point moves every
+sample) through VibrationController.step on both paths. Prints microseconds per sample, median
+and mean of the wall time and the mean of the process's CPU time (which other processes on a
+busy machine inflate less), the load average and the machine.
+Run: .venv/bin/python benchmarks/lqr_step.py [--threads N]
 (--threads sets OPENBLAS_NUM_THREADS for a child run; small matrices are much faster on one).
 """
 import argparse
@@ -34,7 +37,7 @@ def measure():
 
     robot = Robot()
     plant = PlantModel(robot)
-    controller = vib.VibrationController(robot, vib.LqrSettings(state_source=1))
+    controller = vib.VibrationController(robot, vib.LqrSettings(state_source=1), native=False)
     q, qd = paper_initial_state()
     qdd = plant.acceleration(q, qd, np.zeros(16))
     states = []
@@ -47,10 +50,9 @@ def measure():
         qdd = plant.acceleration(q, qd, F)
 
     parts = {name: [] for name in ("design model", "discretisation", "Riccati", "gain",
-                                   "compensation", "total (parts)", "rho, when read", "step()",
-                                   "FMU doStep")}
+                                   "compensation", "total (parts)", "rho, when read")}
     fresh = vib.VibrationController(robot, vib.LqrSettings(state_source=1),
-                                    design=controller.design)
+                                    design=controller.design, native=False)
     solver = fresh.riccati
     zero = np.zeros(6)
     for k, (q, qd, qdd_r) in enumerate(states):
@@ -72,13 +74,17 @@ def measure():
             for name, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t5 - t0,
                                         t6 - t5)):
                 parts[name].append(dt)
-    whole = vib.VibrationController(robot, vib.LqrSettings(state_source=1),
-                                    design=controller.design)
-    for k, (q, qd, qdd_r) in enumerate(states):
-        t0 = time.perf_counter()
-        whole.step(k * T, T, q, qd, qdd_r, zero, np.zeros(2))
-        if k:
-            parts["step()"].append(time.perf_counter() - t0)
+    cpu = {}
+    for native, name in ((False, "step(), numpy"), (True, "step(), kernel")):
+        whole = vib.VibrationController(robot, vib.LqrSettings(state_source=1),
+                                        design=controller.design, native=native)
+        if native and whole.native is None:
+            print("the LQR's compiled kernel is not built (master build builds it): numpy only")
+            continue
+        parts[name], cpu[name] = timed(
+            lambda k, state: whole.step(k * T, T, state[0], state[1], state[2], zero, np.zeros(2)),
+            states)
+    parts["FMU doStep"] = []
 
     with tempfile.TemporaryDirectory() as folder:
         path = build_fmus(repository_root(), Path(folder), ["lqr"])[0]
@@ -102,20 +108,40 @@ def measure():
         slave.terminate()
         slave.freeInstance()
 
-    parts["step(), docking"] = docking_replay(robot, controller.design)
+    for native in (False, True):
+        if native and "step(), kernel" not in parts:
+            continue
+        name = f"docking, {'kernel' if native else 'numpy'}"
+        parts[name], cpu[name] = docking_replay(robot, controller.design, native)
     print(f"machine: {platform.node()} {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores, {_cpu_model()}; python {platform.python_version()}, "
-          f"numpy {np.__version__}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+          f"numpy {np.__version__}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"{SAMPLES - 1} samples at T = {T} s, design model Eq. (64), compensation Eq. (59), "
-          "gains every sample; median [mean] microseconds per sample")
+          "gains every sample; microseconds per sample: median [mean] of the wall time, "
+          "{mean of the CPU time}")
     for name, values in parts.items():
-        print(f"  {name:16s} {1e6 * np.median(values):8.1f}  [{1e6 * np.mean(values):8.1f}]")
+        cpu_figure = f"  {{{1e6 * cpu[name]:8.1f}}}" if name in cpu else ""
+        print(f"  {name:17s} {1e6 * np.median(values):8.1f}  [{1e6 * np.mean(values):8.1f}]{cpu_figure}")
 
 
-def docking_replay(robot, design) -> list[float]:
-    """Seconds per VibrationController.step on the samples of docking_paper_T's first 0.5 s:
-    the plant state of the row at t_k with the tracker commands computed at t_k (held in the
-    row at t_k+1, docs/master.md)."""
+def timed(step, states) -> tuple[list[float], float]:
+    """step(k, states[k]) for every k: the wall seconds of each but the first (scipy's cold
+    start) and the mean CPU seconds of those."""
+    seconds, cpu = [], 0.0
+    for k, state in enumerate(states):
+        t0, c0 = time.perf_counter(), time.process_time()
+        step(k, state)
+        if k:
+            seconds.append(time.perf_counter() - t0)
+            cpu += time.process_time() - c0
+    return seconds, cpu / max(len(seconds), 1)
+
+
+def docking_replay(robot, design, native: bool) -> tuple[list[float], float]:
+    """Seconds per VibrationController.step on the samples of docking_paper_T's first 0.5 s
+    (see `timed`): the plant state of the row at t_k with the tracker commands computed at t_k
+    (held in the row at t_k+1, docs/master.md)."""
     from fsr import vibration as vib
     from master.build import build_fmus, repository_root
     from master.cli import main as master
@@ -132,14 +158,11 @@ def docking_replay(robot, design) -> list[float]:
         run = read_run(folder / "run")
     q, qd, qdd = run.vector("plant.q", 16), run.vector("plant.qd", 16), run.vector("plant.qdd", 6)
     u_r, F = run.vector("tracker.u_r", 6), run.vector("tracker.F", 6)
-    controller = vib.VibrationController(robot, vib.LqrSettings(state_source=1), design=design)
-    seconds = []
-    for k in range(len(run.times) - 1):  # commands held in row k+1 were computed at t_k
-        t0 = time.perf_counter()
-        controller.step(run.times[k], T, q[k], qd[k], qdd[k], u_r[k + 1], F[k + 1, 4:6])
-        if k:
-            seconds.append(time.perf_counter() - t0)
-    return seconds
+    controller = vib.VibrationController(robot, vib.LqrSettings(state_source=1), design=design,
+                                         native=native)
+    # commands held in row k+1 were computed at t_k
+    return timed(lambda k, _: controller.step(run.times[k], T, q[k], qd[k], qdd[k], u_r[k + 1],
+                                              F[k + 1, 4:6]), range(len(run.times) - 1))
 
 
 def _cpu_model() -> str:
