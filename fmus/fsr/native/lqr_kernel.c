@@ -171,8 +171,9 @@ static double sum_squares(int n, const double *a)
 }
 
 /* Solve A X = B in place (A n x n overwritten by its LU factors, B n x nrhs, ldb), partial
- * pivoting; 0, or 1 when A is singular. */
-PRODUCT static int lu_solve(int n, double *A, int nrhs, double *B, int ldb)
+ * pivoting; 0, or 1 when A is singular. Inlined, so that each use has constant sizes. */
+static inline __attribute__((always_inline)) int lu_solve(const int n, double *A, const int nrhs,
+                                                          double *B, const int ldb)
 {
     for (int j = 0; j < n; ++j) {
         int pivot = j;
@@ -213,6 +214,12 @@ PRODUCT static int lu_solve(int n, double *A, int nrhs, double *B, int ldb)
     }
     return 0;
 }
+
+/* lu_solve for the ZOH (20 x 20, 30 right-hand sides), the gain (10 x 10, 20) and Eq. (54)
+ * (10 x 10, 30) */
+PRODUCT static int solve_zoh(double *A, double *B) { return lu_solve(NX, A, NA, B, NA); }
+PRODUCT static int solve_gain(double *A, double *B) { return lu_solve(NE, A, NX, B, NX); }
+PRODUCT static int solve_state_space(double *A, double *B) { return lu_solve(NE, A, NA, B, NA); }
 
 /* 1 when the symmetric A (n x n; its upper triangle is read, A is overwritten) is positive
  * definite: Cholesky A = U^T U. */
@@ -328,6 +335,21 @@ static void augmented_product(const double *Y, const double *Z, double d, double
                 out[i * NA + j] += d * Y[i * NA + j];
 }
 
+/* The same product for Y = X, the balanced [[A, B], [0, 0]] T, whose first 10 rows are
+ * [0, h I, 0] (h = w T): those rows of the product are h times rows 10..19 of Z, only the
+ * other 10 rows take a product. */
+static void x_product(const double *X, double h, const double *Z, double d, double *out)
+{
+    for (int i = 0; i < NE; ++i)
+        for (int j = 0; j < NA; ++j)
+            out[i * NA + j] = h * Z[(NE + i) * NA + j];
+    product30(NE, NX, X + NE * NA, NA, Z, out + NE * NA);
+    if (d != 0.0)
+        for (int i = NE; i < NX; ++i)
+            for (int j = NX; j < NA; ++j)
+                out[i * NA + j] += d * X[i * NA + j];
+}
+
 /* Coefficients c_0..c_m of the diagonal Pade approximant of degree m to e^x (numerator). */
 static void pade_coefficients(int m, double *c)
 {
@@ -404,7 +426,8 @@ static void zero_order_hold(const double *Kt, const double *Ct,
     double b[14];
     pade_coefficients(degree, b);
     double U[NX * NA], V[NX * NA], inner[NX * NA];
-    augmented_product(X, X, 0.0, powers[1]);
+    const double h = X[NE];   /* w T, scaled */
+    x_product(X, h, X, 0.0, powers[1]);
     const int n_even = degree == 13 ? 3 : degree / 2;   /* X^2 .. X^(2 n_even) */
     for (int k = 2; k <= n_even; ++k)
         augmented_product(powers[k - 1], powers[1], 0.0, powers[k]);
@@ -441,7 +464,7 @@ static void zero_order_hold(const double *Kt, const double *Ct,
         inner[i * NA + i] += u_scalar;
         V[i * NA + i] += v_scalar;
     }
-    augmented_product(X, inner, u_scalar, U);
+    x_product(X, h, inner, u_scalar, U);
     /* (V - U) E = V + U: P [E_F E_G] = [V_F + U_F, 2 U_G], P = V_F - U_F */
     double P[NX * NX];
     for (int i = 0; i < NX; ++i) {
@@ -452,7 +475,7 @@ static void zero_order_hold(const double *Kt, const double *Ct,
         for (int j = NX; j < NA; ++j)
             AB[i * NA + j] = 2.0 * U[i * NA + j];
     }
-    lu_solve(NX, P, NA, AB, NA);   /* P is nonsingular for ||X||_1 <= theta_m (Higham 2005) */
+    solve_zoh(P, AB);   /* P is nonsingular for ||X||_1 <= theta_m (Higham 2005) */
     for (int k = 0; k < squarings; ++k) {
         augmented_product(AB, AB, 1.0, inner);
         memcpy(AB, inner, sizeof(double) * NX * NA);
@@ -482,7 +505,7 @@ static int riccati_residual(const fsr_lqr_model *m, const double *AB, const doub
         for (int j = 0; j < NX; ++j)
             gain[i * NX + j] = W[(NX + i) * NA + j];
     }
-    if (lu_solve(NE, S, NX, gain, NX))
+    if (solve_gain(S, gain))
         return 1;
     double full[NX * NX];
     for (int i = 0; i < NX; ++i)
@@ -660,7 +683,7 @@ static int design_point(const fsr_lqr_model *m, fsr_lqr_state *s, const double *
             solved[i * NA + NE + j] = C[i * NE + j];
             solved[i * NA + NX + j] = i == j ? 1.0 : 0.0;
         }
-    if (lu_solve(NE, M, NA, solved, NA))
+    if (solve_state_space(M, solved))
         return 1;
     double Kt[NE * NE], Ct[NE * NE], Minv[NE * NE];
     for (int i = 0; i < NE; ++i)
