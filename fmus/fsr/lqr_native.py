@@ -100,7 +100,7 @@ def build_in(fmus_dir: Path, problem: str | None) -> str | None:
         if problem:
             return f"{problem}; nor the LQR's, whose FMU will run its numpy controller"
         return (f"the LQR's compiled kernel was not built ({error}); the LQR FMU will run the "
-                "same controller in numpy, about four times slower")
+                "same controller in numpy, about five times slower")
     return problem
 
 

@@ -11,12 +11,12 @@ DURATION = 2.0    # [s]
 FIRST_SWING = 0.25  # [s]: the initial peak is the largest tip deflection before this
 
 
-def simulate(enabled: int) -> np.ndarray:
+def simulate(enabled: int, native: bool) -> np.ndarray:
     """Tip deflections (n, 2) [m] at t_k = (k + 1) T: rigid commands zero (F[0:6] = 0, the
     rigid coordinates move only in reaction), sensors from the plant's state (Eq. 11)."""
     robot = Robot()
     plant = PlantModel(robot)
-    controller = VibrationController(robot, LqrSettings(enabled=enabled))
+    controller = VibrationController(robot, LqrSettings(enabled=enabled), native=native)
     q, qd = paper_initial_state()
     qdd = plant.acceleration(q, qd, np.zeros(16))
     arm1, arm2 = robot.arms
@@ -33,9 +33,10 @@ def simulate(enabled: int) -> np.ndarray:
     return np.abs(np.array(tips))
 
 
+@pytest.mark.parametrize("native", [True, False])  # the compiled kernel, when built, and numpy
 @pytest.mark.parametrize("enabled", [1, 0])
-def test_lqr_damps_tip_vibration(enabled):
-    tips = simulate(enabled)
+def test_lqr_damps_tip_vibration(enabled, native):
+    tips = simulate(enabled, native)
     first = int(FIRST_SWING / T)
     peak = tips[:first].max(axis=0)
     settled = tips[-int(0.1 / T):].max(axis=0)  # the last 0.1 s before t = 2 s

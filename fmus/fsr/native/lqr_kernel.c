@@ -11,6 +11,8 @@
  *   cubic extrapolation of the last Newton solutions, accepted on the relative residual and
  *   a Lyapunov certificate of Schur stability, the gain of Eq. (56), Q_ee = -Kgain x,
  *   Q_er of Eq. (50) or (59) and the actuator moments (Eqs. 16, A7-A8).
+ * The inputs of a sample: q (16), qd (16), qdd_r (6), u_r (6), [M2, M3], w1, w2, w1d, w2d (5
+ * each), as fsr.lqr_native.INPUTS.
  * When no warm start reaches the tolerance the step returns FSR_LQR_NEEDS_REFERENCE; the
  * caller solves Eq. (57) with scipy (the reference), hands the solution to
  * fsr_lqr_reference and calls fsr_lqr_output.
@@ -28,7 +30,6 @@
 #define N_MONOMIALS 21  /* [1, w (4), w_k w_l (10), qdd_r (6)] */
 #define N_FEATURES (N_TRIG * N_MONOMIALS)
 #define MAX_HISTORY 4
-#define N_INPUTS 66     /* q (16), qd (16), qdd_r (6), u_r (6), M2 M3, w1 w2 w1d w2d (20) */
 
 #ifndef FSR_LQR_DIGEST
 #define FSR_LQR_DIGEST "unknown"
