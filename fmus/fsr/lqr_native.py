@@ -98,7 +98,8 @@ def build_in(fmus_dir: Path, problem: str | None) -> str | None:
         build_lqr_kernel(folder, folder / SOURCE.name)
     except LqrKernelBuildError as error:
         if problem:
-            return f"{problem}; nor the LQR's, whose FMU will run its numpy controller"
+            return (f"{problem}; nor the LQR's, whose FMU will run the same controller in numpy, "
+                    "about five times slower")
         return (f"the LQR's compiled kernel was not built ({error}); the LQR FMU will run the "
                 "same controller in numpy, about five times slower")
     return problem
