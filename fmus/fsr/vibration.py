@@ -62,9 +62,10 @@ DOUBLING_STEPS = 40
 #: the doubling of a Newton step stops once what it leaves out can add at most this share of
 #: the tolerance to the next Riccati residual (see `solve_stein`)
 TRUNCATION_SHARE = 1e-2
-#: Newton solutions through which the warm start is extrapolated (a cubic): in the docking
-#: manoeuvre it needs a Newton step at 4 % of the samples at T = 1e-4 s and 35 % at 1 ms
-#: (the line through the last two accepted solutions: 50 % and 100 %)
+#: Newton solutions through which the warm start is extrapolated (a cubic): in docking_case2
+#: it needs a Newton step at 3.8 % of the samples of the first 0.5 s at T = 1e-4 s, and at
+#: 1 ms at 19 % of the samples of the 5 s (49 % in the first second); (the line through the
+#: last two accepted solutions: 50 % and 100 %)
 EXTRAPOLATION_POINTS = 4
 
 DESIGN_MODELS = {0: "Eq. (51): M_e, C_e, K_e", 1: "Eq. (64): M_e*, C_e, K_e",
