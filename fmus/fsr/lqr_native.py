@@ -1,10 +1,14 @@
 """The vibration controller's compiled kernel: one sample of Secs. V-VI in C.
 
-`fsr.vibration` computes a sample in numpy in about 250 us, nearly all of it the per-call
-cost of numpy and LAPACK on 10x10..30x30 matrices. `native/lqr_kernel.c` does the same
-arithmetic in plain C loops, with the numpy path's algorithms (see its header): the design
-blocks from the terms that `fsr.vibration_model.DesignModel` fitted to `fsr.robot` (passed
-in at load, nothing transcribed), the design model, Eq. (54), the ZOH pair of Eq. (53)
+`fsr.vibration` computes a sample in numpy in about 280 us of CPU (docking_case2 replayed),
+nearly all of it the per-call cost of numpy and LAPACK on 10x10..30x30 matrices; through this
+kernel VibrationController.step takes about 40 us, the Python around it included (a sample
+without a Newton step: the ZOH 10 us, the residual of the warm start 3 us, the certificate
+3 us; a Newton step adds about 30 us, at 19 % of the samples at 1 ms).
+`native/lqr_kernel.c` does the same arithmetic in plain C loops, with the numpy path's
+algorithms (see its header): the design blocks from the terms that
+`fsr.vibration_model.DesignModel` fitted to `fsr.robot` (passed in at load, nothing
+transcribed), the design model, Eq. (54), the ZOH pair of Eq. (53)
 (a Pade exponential with scaling and squaring instead of scipy's expm), Newton's method on
 Eq. (57) from the same warm start with the same acceptance test (relative residual below
 the tolerance and the Lyapunov certificate of Schur stability), the gain and the moments.
