@@ -255,7 +255,7 @@ def extrapolate(times, values, t: float):
     return np.dot(weights, stacked.reshape(len(values), -1)).reshape(stacked.shape[1:])
 
 
-@dataclass(frozen=True)
+@dataclass  # not frozen: a frozen one costs 2 us more to make, at every sample
 class RiccatiSolution:
     """Khat (20, 20) of Eq. (57), the gain Kgain (10, 20) of Eq. (56), the closed loop
     Ahat - Bhat Kgain (20, 20), the relative residual of the returned Khat, how many Newton
@@ -386,7 +386,7 @@ class Collocation:
 
 
 # ---------------------------------------------------------------------------- the controller
-@dataclass(frozen=True)
+@dataclass  # not frozen, as RiccatiSolution
 class LqrOutput:
     """One sample's result: tau (10,) [N m], Q_er (10,), Q_ee (10,) [N, N m], residual the
     Riccati relative residual of the gain in use, solution that gain's RiccatiSolution
