@@ -40,10 +40,11 @@ LIBRARY = "libfsr_lqr.so"
 N_E, N_X, N_A = 10, 20, 30
 MAX_HISTORY = 4
 MAX_ENTRIES = 2048
-#: the inputs of one sample, in the kernel's order: q (16), qd (16), qdd_r (6), u_r (6),
-#: [M2, M3], w1, w2, w1d, w2d (5 each)
-INPUTS = (("q", 16), ("qd", 16), ("qdd_r", 6), ("u_r", 6), ("M_joint", 2),
-          ("w1", 5), ("w2", 5), ("w1d", 5), ("w2d", 5))
+#: the inputs of one sample, in the kernel's order (that of the LQR FMU's declarations)
+INPUTS = (("w1", 5), ("w2", 5), ("w1d", 5), ("w2d", 5), ("q", 16), ("qd", 16), ("qdd_r", 6),
+          ("u_r", 6), ("M_joint", 2))
+#: the outputs of one sample, in the kernel's order
+OUTPUTS = (("tau", 10), ("Q_er", 10), ("Q_ee", 10))
 #: return codes of fsr_lqr_step / fsr_lqr_reference / fsr_lqr_output
 OK, NEEDS_REFERENCE, SINGULAR, NOT_FINITE = 0, 1, 2, 3
 #: the design blocks the kernel reads, in the order of its field offsets
@@ -55,7 +56,7 @@ class LqrKernelBuildError(RuntimeError):
 
 
 class LqrKernelLimitError(ValueError):
-    """A design model or warm start larger than the kernel's fixed buffers."""
+    """A design model, warm start or vector that does not fit the kernel's fixed layout."""
 
 
 def source_digest(source: Path = SOURCE) -> str:
@@ -175,11 +176,25 @@ def _view(field, shape) -> np.ndarray:
     return np.ctypeslib.as_array(field).reshape(shape)
 
 
+class Port:
+    """The vectors a sample reads and writes: inputs (66,) in INPUTS order and outputs (30,)
+    in OUTPUTS order, each C-contiguous float64; the kernel is handed their addresses, so
+    the Port keeps them alive."""
+
+    def __init__(self, inputs: np.ndarray, outputs: np.ndarray):
+        for name, array, layout in (("inputs", inputs, INPUTS), ("outputs", outputs, OUTPUTS)):
+            size = sum(n for _, n in layout)
+            if array.shape != (size,) or array.dtype != np.float64 or not array.flags.c_contiguous:
+                raise LqrKernelLimitError(f"{name}: a C-contiguous float64 vector ({size},) is needed")
+        self.inputs, self.outputs = inputs, outputs
+        self.input_address, self.output_address = inputs.ctypes.data, outputs.ctypes.data
+
+
 class NativeLqr:
     """One controller's kernel: its constants (`_Model`), its state between samples
-    (`_State`: warm start and gain in use), the input and output buffers, and numpy views
-    of the solution in use (Khat (20, 20), gain (10, 20), closed (20, 20)) and of this
-    sample's [Ahat Bhat] (20, 30)."""
+    (`_State`: warm start and gain in use), its own Port (`own`, filled by `set_inputs`) and
+    the one a host may bind (`bound`), and numpy views of the solution in use (Khat (20, 20),
+    gain (10, 20), closed (20, 20)) and of this sample's [Ahat Bhat] (20, 30)."""
 
     def __init__(self, library: ctypes.CDLL, design, collocation, Q, R, *, design_model: int,
                  compensation: int, state_source: int, tolerance: float,
@@ -209,13 +224,12 @@ class NativeLqr:
         model.design_model, model.compensation, model.state_source = (
             design_model, compensation, state_source)
         self._state = state = _State()
-        self.inputs = np.zeros(sum(size for _, size in INPUTS))
         self._no_readings = np.zeros(5)
-        self.outputs = np.zeros(3 * N_E)  # tau, Q_er, Q_ee
         self.Khat, self.gain = _view(state.Khat, (N_X, N_X)), _view(state.gain, (N_E, N_X))
         self.closed, self.AB = _view(state.closed, (N_X, N_X)), _view(state.AB, (N_X, N_A))
-        self._addresses = (ctypes.addressof(model), ctypes.addressof(state), self.inputs.ctypes.data)
-        self._outputs = self.outputs.ctypes.data
+        self.own = Port(np.zeros(sum(n for _, n in INPUTS)), np.zeros(sum(n for _, n in OUTPUTS)))
+        self.bound: Port | None = None
+        self._model_address, self._state_address = ctypes.addressof(model), ctypes.addressof(state)
         self._step, self._output = library.fsr_lqr_step, library.fsr_lqr_output
         self._reference = library.fsr_lqr_reference
 
@@ -232,28 +246,34 @@ class NativeLqr:
     def used_reference(self) -> bool:
         return bool(self._state.used_reference)
 
+    def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        """The host's vectors (see Port) as `bound`, for samples without copies."""
+        self.bound = Port(inputs, outputs)
+
     def set_inputs(self, q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d) -> None:
-        """The sample's inputs (see INPUTS) into the input buffer; w1..w2d may be None when
-        the state comes from q, qd."""
+        """The sample's inputs (see INPUTS) into `own`; w1..w2d may be None when the state
+        comes from q, qd."""
         if w1 is None:
             w1 = w2 = w1d = w2d = self._no_readings
-        np.concatenate((q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d), out=self.inputs)
+        np.concatenate((w1, w2, w1d, w2d, q, qd, qdd_r, u_r, M_joint), out=self.own.inputs)
 
-    def step(self, t: float, T: float, update: bool) -> int:
-        """One sample at t [s] with period T [s] on the inputs set; the gain recomputed when
-        update. -> a return code (OK: outputs written; NEEDS_REFERENCE: see `reference`)."""
-        return self._step(*self._addresses, t, T, int(update), self._outputs)
+    def step(self, t: float, T: float, update: bool, port: Port) -> int:
+        """One sample at t [s] with period T [s] on the inputs of port; the gain recomputed
+        when update. -> a return code (OK: outputs written; NEEDS_REFERENCE: see `reference`)."""
+        return self._step(self._model_address, self._state_address, port.input_address, t, T,
+                          int(update), port.output_address)
 
     def reference(self, Khat: np.ndarray, t: float) -> int:
         """Take Khat (20, 20), the reference solution of this sample's Eq. (57) at t [s],
         sharpened by Newton where it misses the tolerance, as the solution in use.
         -> a return code (OK, SINGULAR, NOT_FINITE); then call `output`."""
         Khat = np.ascontiguousarray(Khat, float)
-        return self._reference(*self._addresses[:2], Khat.ctypes.data, t)
+        return self._reference(self._model_address, self._state_address, Khat.ctypes.data, t)
 
-    def output(self) -> int:
-        """tau, Q_er, Q_ee into `outputs` from the gain in use. -> OK or NOT_FINITE."""
-        return self._output(*self._addresses, self._outputs)
+    def output(self, port: Port) -> int:
+        """tau, Q_er, Q_ee into port's outputs from the gain in use. -> OK or NOT_FINITE."""
+        return self._output(self._model_address, self._state_address, port.input_address,
+                            port.output_address)
 
     def zero_order_hold(self, Kt, Ct, Minv, T: float) -> tuple[np.ndarray, np.ndarray]:
         """The kernel's (Ahat (20, 20), Bhat (20, 10)) of Eq. (53) for A = [[0, I], [-Kt, -Ct]],

@@ -424,6 +424,7 @@ class VibrationController:
         ) if native and settings.enabled else None
         self._gain_time: float | None = None
         self._solution: RiccatiSolution | None = None  # of the gain in use
+        self._bound: lqr_native.Port | None = None  # see bind
 
     def elastic_state(self, q, qd, w1, w2, w1d, w2d) -> np.ndarray:
         """x (20,) from q, qd (16,) or from the sensors, per settings.state_source."""
@@ -477,18 +478,54 @@ class VibrationController:
             raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
         return LqrOutput(tau, Q_er, Q_ee, self._solution.residual, self._solution)
 
+    @property
+    def solution(self) -> RiccatiSolution | None:
+        """The RiccatiSolution of the gain in use (None before the first sample and while
+        disabled)."""
+        return self._solution
+
+    def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        """Let `step_bound` read its samples from inputs (66,) [w1, w2, w1d, w2d, q, qd, qdd_r,
+        u_r, M2, M3] (fsr.lqr_native.INPUTS) and write [tau, Q_er, Q_ee] into outputs (30,):
+        for a host whose variables lie so (the LQR FMU), the kernel reads and writes them in
+        place. Both float64, C-contiguous, alive while bound."""
+        self._bound = lqr_native.Port(inputs, outputs)
+        if self.native is not None:
+            self.native.bind(inputs, outputs)
+
+    def step_bound(self, t: float, T: float) -> None:
+        """`step` at t_k = t [s] with period T [s] on the bound inputs, its tau, Q_er, Q_ee into
+        the bound outputs (see `bind`); the gain's solution is `solution`."""
+        if self.native is not None:
+            self._native_sample(t, T, self.native.bound)
+            return
+        inputs, outputs = self._bound.inputs, self._bound.outputs
+        w1, w2, w1d, w2d = inputs[0:5], inputs[5:10], inputs[10:15], inputs[15:20]
+        out = self.step(t, T, inputs[20:36], inputs[36:52], inputs[52:58], inputs[58:64],
+                        inputs[64:66], w1, w2, w1d, w2d)
+        outputs[:N_E], outputs[N_E:2 * N_E], outputs[2 * N_E:] = out.tau, out.Q_er, out.Q_ee
+
     def _native_step(self, t, T, q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d) -> LqrOutput:
-        """`step` in the compiled kernel; scipy's solution where no warm start is accepted."""
+        """`step` in the compiled kernel, on its own input and output vectors."""
         native = self.native
         native.set_inputs(q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d)
+        self._native_sample(t, T, native.own)
+        outputs = native.own.outputs.copy()
+        return LqrOutput(outputs[:N_E], outputs[N_E:2 * N_E], outputs[2 * N_E:],
+                         self._solution.residual, self._solution)
+
+    def _native_sample(self, t: float, T: float, port: lqr_native.Port) -> None:
+        """One sample in the kernel on port (its inputs set); scipy's solution where no warm
+        start is accepted."""
+        native = self.native
         update = self.gain_due(t, T)
-        code = native.step(t, T, update)
+        code = native.step(t, T, update, port)
         if code == lqr_native.NEEDS_REFERENCE:
             Q, R = self.riccati.Q, self.riccati.R
             code = native.reference(reference_solution(native.AB[:, :N_X], native.AB[:, N_X:], Q, R), t)
             if code == lqr_native.NOT_FINITE:
                 raise LqrNumericalError("Riccati equation (57): scipy returned a non-finite Khat")
-            code = code or native.output()
+            code = code or native.output(port)
         if code == lqr_native.SINGULAR:
             raise np.linalg.LinAlgError("a design-model mass matrix (M_r or M) or R + Bhat^T Khat "
                                         "Bhat is singular (or not finite)")
@@ -499,6 +536,3 @@ class VibrationController:
             self._solution = RiccatiSolution(native.Khat.copy(), native.gain.copy(),
                                              native.closed.copy(), native.residual,
                                              native.newton_steps, native.used_reference)
-        outputs = native.outputs.copy()
-        return LqrOutput(outputs[:N_E], outputs[N_E:2 * N_E], outputs[2 * N_E:],
-                         self._solution.residual, self._solution)

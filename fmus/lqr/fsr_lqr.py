@@ -4,18 +4,19 @@ and calls it once per sample. Sampled: doStep(t_k, T) reads the inputs set at t_
 its outputs over [t_k, t_k+1) (outputs depend on every input: FEEDTHROUGH).
 
 The output `rho` (the closed loop's spectral radius, a diagnostic: an eigenvalue solve of
-about 30 us, a fifth of the sample) is computed when a getReal asks for it, at most once per
-step; a master that does not read it does not pay for it.
+about 30 us, as much as the rest of a sample in the compiled kernel) is computed when a
+getReal asks for it, at most once per step; a master that does not read it does not pay for
+it. The controller reads the inputs and writes tau, Q_er, Q_ee where the FMU keeps them
+(VibrationController.bind): no copies per step.
 
 The joint torques of the tracker are the inputs `M2` and `M3` [N m] (F[5], F[6] of the
 tracker): they load the elastic coordinates with -Phi_i'(L_i) M_{i+1}, which tau accounts for.
 """
 
-import numpy as np
 from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
-from fsr.vibration import (COMPENSATIONS, DESIGN_MODELS, STATE_SOURCES, LqrOutput, LqrSettings,
+from fsr.vibration import (COMPENSATIONS, DESIGN_MODELS, STATE_SOURCES, LqrSettings,
                            VibrationController)
 
 _IN, _OUT, _PAR = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
@@ -30,6 +31,9 @@ class Lqr(ArraySlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # the inputs w1 .. M3 and the outputs tau, Q_er, Q_ee are declared in the order of
+        # fsr.lqr_native.INPUTS and OUTPUTS: the controller reads and writes them in place
+        self._inputs_vr = len(self.vars)
         self.w1 = self.real_vector("w1", 5, _IN, "sensor readings u_1(x_1j), j = 1..5 (m)")
         self.w2 = self.real_vector("w2", 5, _IN, "sensor readings u_2(x_2j), j = 1..5 (m)")
         self.w1d = self.real_vector("w1d", 5, _IN, "rates of the readings w1 (m/s)")
@@ -43,6 +47,7 @@ class Lqr(ArraySlave):
                                     "u_r(k), Eq. (59) (m/s^2, rad/s^2)")
         self.M2 = self.real_scalar("M2", _IN, "tracker's joint torque M2 at joint 2 (N m)")
         self.M3 = self.real_scalar("M3", _IN, "tracker's joint torque M3 at joint 3 (N m)")
+        self._outputs_vr = len(self.vars)
         self.tau = self.real_vector("tau", 10, _OUT, "actuator moments tau1(5), tau2(5) at "
                                     "x_ij = j L_i / 5, held over the step (N m)")
         self.Q_er = self.real_vector("Q_er", 10, _OUT, "disturbance compensation Q_er, "
@@ -73,7 +78,6 @@ class Lqr(ArraySlave):
             start=defaults.gain_update_period)
         self.robot_parameters("design-model robot parameter")
         self.controller: VibrationController | None = None
-        self._output: LqrOutput | None = None
 
     def settings(self) -> LqrSettings:
         return LqrSettings(
@@ -84,17 +88,18 @@ class Lqr(ArraySlave):
     def initialise(self):
         robot = self.robot()
         self.controller = VibrationController(robot, self.settings())
+        inputs, outputs = self._inputs_vr, self._outputs_vr  # views of ArraySlave's buffer
+        self.controller.bind(self._buffer[inputs:inputs + 66], self._buffer[outputs:outputs + 30])
 
     def step(self, current_time, step_size):
-        out = self.controller.step(
-            current_time, step_size, self.q, self.qd, self.qdd, self.u_r,
-            np.array([self.M2[0], self.M3[0]]), self.w1, self.w2, self.w1d, self.w2d)
-        self.tau[:], self.Q_er[:], self.Q_ee[:] = out.tau, out.Q_er, out.Q_ee
-        self.riccati_residual[0] = out.residual
-        self._output, self._rho_due = out, True
+        self.controller.step_bound(current_time, step_size)  # tau, Q_er, Q_ee in place
+        solution = self.controller.solution
+        self.riccati_residual[0] = 0.0 if solution is None else solution.residual
+        self._rho_due = True
 
     def get_real(self, vrs):
         if self._rho_due and self._rho_vr in vrs:
-            self.rho[0] = self._output.rho
+            solution = self.controller.solution
+            self.rho[0] = 0.0 if solution is None else solution.rho
             self._rho_due = False
         return super().get_real(vrs)

@@ -256,6 +256,27 @@ def test_gain_update_period_holds_the_kernels_gain(robot, design, kernel):
         assert updated == [2, 4, 6]  # 2.5 ms after the last update, less half a sample
 
 
+@pytest.mark.parametrize("native", [True, False])
+def test_bound_vectors_give_the_outputs_of_step(robot, design, kernel, docking, native):
+    """step_bound on vectors laid out as lqr_native.INPUTS / OUTPUTS (as the FMU's variables
+    are) gives the bits of step, on the kernel and on numpy; other layouts are refused."""
+    times, inputs = docking
+    bound, plain = (controller(robot, design, kernel, native=native) for _ in range(2))
+    vector_in, vector_out = np.zeros(66), np.zeros(30)
+    bound.bind(vector_in, vector_out)
+    for k, t in enumerate(times[:40]):
+        q, qd, qdd, u_r, M_joint, w1, w2, w1d, w2d = sample(inputs, k)
+        vector_in[:] = np.concatenate([w1, w2, w1d, w2d, q, qd, qdd, u_r, M_joint])
+        bound.step_bound(t, T)
+        want = plain.step(t, T, q, qd, qdd, u_r, M_joint, w1, w2, w1d, w2d)
+        assert np.array_equal(vector_out, np.concatenate([want.tau, want.Q_er, want.Q_ee]))
+        assert np.array_equal(bound.solution.gain, want.solution.gain)
+    with pytest.raises(lqr_native.LqrKernelLimitError, match="inputs"):
+        bound.bind(np.zeros(65), vector_out)
+    with pytest.raises(lqr_native.LqrKernelLimitError, match="outputs"):
+        bound.bind(vector_in, np.zeros((30, 2))[:, 0])  # not contiguous
+
+
 def test_a_stale_or_missing_library_is_not_used(tmp_path, robot, design):
     assert lqr_native.library(tmp_path) is None
     source = tmp_path / "lqr_kernel.c"

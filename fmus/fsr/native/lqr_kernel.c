@@ -11,8 +11,8 @@
  *   cubic extrapolation of the last Newton solutions, accepted on the relative residual and
  *   a Lyapunov certificate of Schur stability, the gain of Eq. (56), Q_ee = -Kgain x,
  *   Q_er of Eq. (50) or (59) and the actuator moments (Eqs. 16, A7-A8).
- * The inputs of a sample: q (16), qd (16), qdd_r (6), u_r (6), [M2, M3], w1, w2, w1d, w2d (5
- * each), as fsr.lqr_native.INPUTS.
+ * The inputs of a sample: w1, w2, w1d, w2d (5 each), q (16), qd (16), qdd_r (6), u_r (6),
+ * [M2, M3], as fsr.lqr_native.INPUTS (the order in which the LQR FMU declares them).
  * When no warm start reaches the tolerance the step returns FSR_LQR_NEEDS_REFERENCE; the
  * caller solves Eq. (57) with scipy (the reference), hands the solution to
  * fsr_lqr_reference and calls fsr_lqr_output.
@@ -671,7 +671,7 @@ static void remember(const fsr_lqr_model *m, fsr_lqr_state *s, double t)
 /* The design point of the inputs (the blocks always; with update, [Ahat Bhat] too). */
 static int design_point(const fsr_lqr_model *m, fsr_lqr_state *s, const double *in, double T, int update)
 {
-    const double *q = in, *qd = in + 16, *qdd_r = in + 32, *u_r = in + 38;
+    const double *q = in + 20, *qd = in + 36, *qdd_r = in + 52, *u_r = in + 58;
     design_blocks(m, q, qd, m->compensation == 1 ? qdd_r : u_r, s->blocks);
     if (!update)
         return 0;
@@ -700,8 +700,8 @@ static int design_point(const fsr_lqr_model *m, fsr_lqr_state *s, const double *
 /* tau, Q_er, Q_ee (10 each, into out) from the gain in use and this sample's blocks. */
 int fsr_lqr_output(const fsr_lqr_model *m, fsr_lqr_state *s, const double *in, double *out)
 {
-    const double *q = in, *qd = in + 16, *qdd_r = in + 32, *u_r = in + 38, *M_joint = in + 44;
-    const double *w = in + 46;   /* w1, w2, w1d, w2d (5 each) */
+    const double *w = in;   /* w1, w2, w1d, w2d (5 each) */
+    const double *q = in + 20, *qd = in + 36, *qdd_r = in + 52, *u_r = in + 58, *M_joint = in + 64;
     double *tau = out, *Q_er = out + NE, *Q_ee = out + 2 * NE, Q_e[NE];
     if (m->state_source == 1) {
         for (int i = 0; i < NE; ++i) {
