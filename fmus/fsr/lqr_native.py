@@ -90,8 +90,11 @@ def build_in(fmus_dir: Path, problem: str | None) -> str | None:
     beside it, and save the design model of the paper's robot fitted by fmus_dir's sources
     (fsr.vibration_model.CACHE, in a child process, so that those sources are the ones
     run). problem: the one-line warning of the plant's kernel, or None. -> the one-line
-    warning of both kernels, or None when both were built."""
+    warning of both kernels, or None when both were built (a checkout without the LQR's
+    kernel needs neither: problem as it was)."""
     folder = fmus_dir / "fsr" / "native"
+    if not (folder / SOURCE.name).is_file():
+        return problem
     environment = {**os.environ, "PYTHONPATH": str(fmus_dir)}
     fitted = subprocess.run([sys.executable, "-c", _SAVE_DESIGN_MODEL], capture_output=True,
                             text=True, env=environment, check=False)
