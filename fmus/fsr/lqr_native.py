@@ -95,22 +95,22 @@ def build_in(fmus_dir: Path, problem: str | None) -> str | None:
     folder = fmus_dir / "fsr" / "native"
     if not (folder / SOURCE.name).is_file():
         return problem
+    problems = [problem] if problem else []
+    try:
+        build_lqr_kernel(folder, folder / SOURCE.name)
+    except LqrKernelBuildError as error:
+        problems.append("nor the LQR's, whose FMU will run the same controller in numpy, about five "
+                        "times slower" if problem else
+                        f"the LQR's compiled kernel was not built ({error}); the LQR FMU will run "
+                        "the same controller in numpy, about five times slower")
     environment = {**os.environ, "PYTHONPATH": str(fmus_dir)}
     fitted = subprocess.run([sys.executable, "-c", _SAVE_DESIGN_MODEL], capture_output=True,
                             text=True, env=environment, check=False)
     if fitted.returncode != 0:
         last_line = (fitted.stderr.strip().splitlines() or ["no message"])[-1]
-        return "; ".join(filter(None, [problem, f"the LQR's design model was not saved ({last_line}): "
-                                       "each LQR FMU fits it when initialised, about 0.1 s"]))
-    try:
-        build_lqr_kernel(folder, folder / SOURCE.name)
-    except LqrKernelBuildError as error:
-        if problem:
-            return (f"{problem}; nor the LQR's, whose FMU will run the same controller in numpy, "
-                    "about five times slower")
-        return (f"the LQR's compiled kernel was not built ({error}); the LQR FMU will run the "
-                "same controller in numpy, about five times slower")
-    return problem
+        problems.append(f"the LQR's design model was not saved ({last_line}): each LQR FMU fits "
+                        "it when initialised, about 0.1 s")
+    return "; ".join(problems) or None
 
 
 _SAVE_DESIGN_MODEL = ("from fsr.robot import Robot; from fsr.vibration_model import DesignModel; "
