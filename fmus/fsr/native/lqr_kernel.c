@@ -30,6 +30,7 @@
 #define N_MONOMIALS 21  /* [1, w (4), w_k w_l (10), qdd_r (6)] */
 #define N_FEATURES (N_TRIG * N_MONOMIALS)
 #define MAX_HISTORY 4
+#define MAX_ENTRIES 2048  /* design-block entries */
 
 #ifndef FSR_LQR_DIGEST
 #define FSR_LQR_DIGEST "unknown"
@@ -77,7 +78,7 @@ typedef struct {
     int steps;
     int used_reference;
     /* this sample's design point */
-    double blocks[2048];
+    double blocks[MAX_ENTRIES];
     double AB[NX * NA];                   /* [Ahat Bhat] */
     double x[NX];
 } fsr_lqr_state;
