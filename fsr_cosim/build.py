@@ -103,7 +103,7 @@ def stage_package(source: Path, stage: Path) -> Path:
     with the build's identity (BUILD_MODULE: the version and the digest); -> the copy."""
     name = package_name(source)
     copy = stage / name
-    shutil.copytree(source, copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "scalar_generated.h"))
+    shutil.copytree(source, copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "scalar_generated.h", "design_model.npz"))
     (copy / f"{BUILD_MODULE}.py").write_text(
         f'"""This build of the FMUs: written by `master build`."""\nTOOL = "fsr-cosim"\n'
         f'VERSION = "{__version__}"\nDIGEST = "{name.removeprefix(SHARED_PACKAGE + "_")}"\n', encoding="utf-8")
@@ -116,6 +116,21 @@ def stage_script(script: Path, package: str, stage: Path) -> Path:
     copy = stage / script.name
     copy.write_text(SHARED_IMPORT.sub(rf"\g<1>{package}", script.read_text(encoding="utf-8")), encoding="utf-8")
     return copy
+
+
+def build_lqr_in(package: Path, problem: str | None) -> str | None:
+    """The LQR's kernel and saved design model in the staged `package` (fsr.lqr_native.build_in,
+    from the package's own sources, in a child process); -> the warning of both kernels."""
+    code = ("import sys; from pathlib import Path; "
+            f"from {package.name}.lqr_native import build_in; "
+            "print(build_in(Path(sys.argv[1]), sys.argv[2] or None) or '', end='')")
+    environment = {**os.environ, "PYTHONPATH": str(package.parent)}
+    result = subprocess.run([sys.executable, "-c", code, str(package), problem or ""], capture_output=True,
+                            text=True, env=environment, check=False)
+    if result.returncode != 0:
+        last_line = (result.stderr.strip().splitlines() or ["no message"])[-1]
+        return "; ".join(filter(None, [problem, f"the LQR's kernel was not built ({last_line})"]))
+    return result.stdout or None
 
 
 def build_kernel(package: Path) -> str | None:
@@ -147,7 +162,7 @@ def build_fmus(sources: Sources, out_dir: Path, names: list[str] | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="fsr-build-", dir=out_dir) as stage:
         shared = stage_package(sources.shared, Path(stage))
-        kernel_problem = build_kernel(shared)
+        kernel_problem = build_lqr_in(shared, build_kernel(shared))
         if kernel_problem:
             warn(kernel_problem)
         return [_build_one(scripts[name], shared, Path(stage), out_dir / f"{name}.fmu")

@@ -26,6 +26,13 @@ fall below RICCATI_TOLERANCE and Ahat - Bhat Kgain must be Schur stable (a Lyapu
 certificate, see `lyapunov_certificate`, else the eigenvalues), else (and at the first
 sample) scipy's solve_discrete_are is used and its solution checked the same way. The
 spectral radius of the closed loop, a diagnostic, is computed only when it is asked for.
+
+When the compiled kernel (`fsr.lqr_native`) is built, VibrationController runs the whole
+sample in it: the same steps and acceptance test, with two differences of method that
+give the same answers to rounding (tests/lqr): the ZOH exponential is a Pade
+approximant with scaling and squaring of its own, and a warm-started Newton solution
+whose Lyapunov certificate fails is not tried on its eigenvalues: the sample goes to
+scipy instead. This module stays the reference and the fallback.
 """
 from __future__ import annotations
 
@@ -37,6 +44,7 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
 
+from . import lqr_native
 from .partition import Partition
 from .robot import N_RIGID, Robot
 from .vibration_model import DesignModel
@@ -51,9 +59,13 @@ RICCATI_TOLERANCE = 1e-10
 NEWTON_STEPS = 4
 #: squarings of the Stein doubling before the closed loop is declared not Schur stable
 DOUBLING_STEPS = 40
-#: Newton solutions through which the warm start is extrapolated (a cubic): in the docking
-#: manoeuvre it needs a Newton step at 4 % of the samples at T = 1e-4 s and 35 % at 1 ms
-#: (the line through the last two accepted solutions: 50 % and 100 %)
+#: the doubling of a Newton step stops once what it leaves out can add at most this share of
+#: the tolerance to the next Riccati residual (see `solve_stein`)
+TRUNCATION_SHARE = 1e-2
+#: Newton solutions through which the warm start is extrapolated (a cubic): in docking_case2
+#: it needs a Newton step at 3.8 % of the samples of the first 0.5 s at T = 1e-4 s, and at
+#: 1 ms at 19 % of the samples of the 5 s (49 % in the first second); (the line through the
+#: last two accepted solutions: 50 % and 100 %)
 EXTRAPOLATION_POINTS = 4
 
 DESIGN_MODELS = {0: "Eq. (51): M_e, C_e, K_e", 1: "Eq. (64): M_e*, C_e, K_e",
@@ -174,15 +186,21 @@ def relative_residual(residual, Khat) -> float:
     return float(np.sqrt(np.vdot(residual, residual) / np.vdot(Khat, Khat)))
 
 
-def solve_stein(Acl, W):
+def solve_stein(Acl, W, enough: float = 0.0):
     """X with X = Acl^T X Acl + W (20, 20), by doubling (X = sum_j Acl^jT W Acl^j);
-    None when Acl is not Schur stable (the powers of Acl do not decay)."""
+    None when Acl is not Schur stable (the powers of Acl do not decay).
+
+    The partial sum X_N of N = 2^j terms solves X_N - Acl^T X_N Acl = W - P^T W P with
+    P = Acl^N, so as a Newton step it leaves P^T W P, of Frobenius norm at most
+    ||P||_F^2 ||W||_F, in the next residual. The doubling stops when that bound falls below
+    `enough` [the units of W] (or ||P||_F^2 below 1e-18), after one more term."""
     X, power = W.copy(), Acl
+    floor = max(1e-18, enough / math.sqrt(np.vdot(W, W))) if enough > 0 else 1e-18
     for _ in range(DOUBLING_STEPS):
         X += power.T @ (X @ power)
         power = power @ power
         size = np.vdot(power, power)  # ||Acl^(2^j)||_F^2
-        if size < 1e-18:
+        if size < floor:
             return X + power.T @ (X @ power)
         if not size < 1e24:
             return None
@@ -204,7 +222,9 @@ def lyapunov_certificate(closed, Khat) -> bool:
     are tested by Cholesky (LAPACK dpotrf), W less an allowance for its rounding (Khat
     ~ 1e11 cancels to W ~ 1e4): the first-order bound of the two products and the
     difference, elementwise eps (21 |closed|^T |Khat| |closed| + |Khat|), in the Frobenius
-    norm. False proves nothing: the caller then looks at the eigenvalues.
+    norm, bounded in turn by eps (21 ||closed||_F^2 + 1) ||Khat||_F (|| |X| ||_F = ||X||_F
+    and the norm is submultiplicative; at a solution here about 0.3 against W >= 1e4).
+    False proves nothing: the caller then looks at the eigenvalues.
 
     Why it holds at a Riccati solution: with S = R + Bhat^T Khat Bhat and the gain
     Kgain = S^-1 Bhat^T Khat Ahat of Eq. (56) (so Bhat^T Khat Ahat = S Kgain), and Res of
@@ -219,10 +239,7 @@ def lyapunov_certificate(closed, Khat) -> bool:
     if _dpotrf(Khat)[1] != 0:
         return False
     W = Khat - closed.T @ (Khat @ closed)
-    magnitude, weights = np.abs(closed), np.abs(Khat)
-    bound = magnitude.T @ (weights @ magnitude)
-    W.flat[::N_X + 1] -= _EPS * (21.0 * math.sqrt(np.vdot(bound, bound))
-                                 + math.sqrt(np.vdot(weights, weights)))
+    W.flat[::N_X + 1] -= _EPS * (21.0 * np.vdot(closed, closed) + 1.0) * math.sqrt(np.vdot(Khat, Khat))
     return _dpotrf(W)[1] == 0
 
 
@@ -238,7 +255,7 @@ def extrapolate(times, values, t: float):
     return np.dot(weights, stacked.reshape(len(values), -1)).reshape(stacked.shape[1:])
 
 
-@dataclass(frozen=True)
+@dataclass  # not frozen: a frozen one costs 2 us more to make, at every sample
 class RiccatiSolution:
     """Khat (20, 20) of Eq. (57), the gain Kgain (10, 20) of Eq. (56), the closed loop
     Ahat - Bhat Kgain (20, 20), the relative residual of the returned Khat, how many Newton
@@ -314,7 +331,8 @@ class RiccatiSolver:
                 return solution if stable else None
             if step == NEWTON_STEPS:
                 return None
-            delta = solve_stein(closed, residual)
+            delta = solve_stein(closed, residual,
+                                TRUNCATION_SHARE * self.tolerance * math.sqrt(np.vdot(Khat, Khat)))
             if delta is None:
                 return None
             Khat = Khat + delta
@@ -322,10 +340,7 @@ class RiccatiSolver:
 
     def _scipy(self, AB) -> RiccatiSolution:
         Ahat, Bhat = AB[:, :N_X], AB[:, N_X:]
-        try:
-            Khat = scipy.linalg.solve_discrete_are(Ahat, Bhat, self.Q, self.R)
-        except (np.linalg.LinAlgError, ValueError) as error:
-            raise LqrNumericalError(f"Riccati equation (57) unsolvable: {error}") from error
+        Khat = reference_solution(Ahat, Bhat, self.Q, self.R)
         residual, gain = riccati_residual(AB, self.Q, self.R, Khat)
         size = relative_residual(residual, Khat)
         if not np.isfinite(size):
@@ -338,32 +353,40 @@ class RiccatiSolver:
                                sharpened.residual, sharpened.newton_steps, True)
 
 
+def reference_solution(Ahat, Bhat, Q, R) -> np.ndarray:
+    """Khat (20, 20) of Eq. (57) by scipy's solve_discrete_are (the reference solver)."""
+    try:
+        return scipy.linalg.solve_discrete_are(Ahat, Bhat, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as error:
+        raise LqrNumericalError(f"Riccati equation (57) unsolvable: {error}") from error
+
+
 # ---------------------------------------------------------------------------- sensors, actuators
 class Collocation:
     """The sensors (Eq. 11) and actuators (Eqs. 16, A7-A8) of one robot's arms."""
 
     def __init__(self, robot: Robot):
         arms = robot.arms
-        self._sensor_inverse = [np.linalg.inv(arm.Phi_st) for arm in arms]   # (5, 5) each
+        self.sensor_inverse = [np.linalg.inv(arm.Phi_st) for arm in arms]   # (5, 5) each
         inverse = scipy.linalg.block_diag(*[np.linalg.inv(arm.ddPhi_st.T) for arm in arms])
         slopes = scipy.linalg.block_diag(*[arm.dPhi_L[:, None] for arm in arms])  # Phi_i'(L_i)
-        self._actuator_inverse = inverse                  # (10, 10): G_1^-1, G_2^-1
-        self._joint_load = inverse @ slopes               # (10, 2): G_i^-1 Phi_i'(L_i)
+        self.actuator_inverse = inverse                  # (10, 10): G_1^-1, G_2^-1
+        self.joint_load = inverse @ slopes               # (10, 2): G_i^-1 Phi_i'(L_i)
 
     def modal_state(self, w1, w2, w1d, w2d) -> np.ndarray:
         """x = [xi1, xi2, xi1', xi2'] (20,) from the readings w_i = Phi_st,i xi_i (5,) [m]
         and their rates [m/s], Eq. (11)."""
-        S1, S2 = self._sensor_inverse
+        S1, S2 = self.sensor_inverse
         return np.concatenate([S1 @ w1, S2 @ w2, S1 @ w1d, S2 @ w2d])
 
     def moments(self, Q_e, M_joint) -> np.ndarray:
         """tau (10,) [N m] with G_i tau_i = Q_e,i + Phi_i'(L_i) M_{i+1}: Q_e (10,), M_joint =
         [M2, M3] [N m] the tracker's joint torques."""
-        return self._actuator_inverse @ Q_e + self._joint_load @ M_joint
+        return self.actuator_inverse @ Q_e + self.joint_load @ M_joint
 
 
 # ---------------------------------------------------------------------------- the controller
-@dataclass(frozen=True)
+@dataclass  # not frozen, as RiccatiSolution
 class LqrOutput:
     """One sample's result: tau (10,) [N m], Q_er (10,), Q_ee (10,) [N, N m], residual the
     Riccati relative residual of the gain in use, solution that gain's RiccatiSolution
@@ -385,14 +408,23 @@ class LqrOutput:
 class VibrationController:
     """The LQR of Secs. V-VI with its state between samples (warm start, gain in use)."""
 
-    def __init__(self, robot: Robot, settings: LqrSettings, design: DesignModel | None = None):
+    def __init__(self, robot: Robot, settings: LqrSettings, design: DesignModel | None = None,
+                 native: bool = True):
+        """native: run the samples in the compiled kernel when it is built (False: numpy)."""
         self.settings = settings
-        self.design = design or DesignModel(robot)
+        self.design = design or DesignModel.cached(robot)
         self.collocation = Collocation(robot)
         Q, R = settings.weights()
         self.riccati = RiccatiSolver(Q, R)
+        self.native = lqr_native.load(
+            self.design, self.collocation, Q, R, design_model=settings.design_model,
+            compensation=settings.compensation, state_source=settings.state_source,
+            tolerance=RICCATI_TOLERANCE, truncation_share=TRUNCATION_SHARE, newton_steps=NEWTON_STEPS,
+            doubling_steps=DOUBLING_STEPS, extrapolation_points=EXTRAPOLATION_POINTS,
+        ) if native and settings.enabled else None
         self._gain_time: float | None = None
         self._solution: RiccatiSolution | None = None  # of the gain in use
+        self._bound: lqr_native.Port | None = None  # see bind
 
     def elastic_state(self, q, qd, w1, w2, w1d, w2d) -> np.ndarray:
         """x (20,) from q, qd (16,) or from the sensors, per settings.state_source."""
@@ -431,6 +463,8 @@ class VibrationController:
         if not self.settings.enabled:
             zero = np.zeros(N_E)
             return LqrOutput(zero, zero, zero, 0.0)
+        if self.native is not None:
+            return self._native_step(t, T, q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d)
         q_r, qd_r = q[:N_RIGID], qd[:N_RIGID]
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: reported below
             blocks = self.design.blocks(q_r, qd_r, self.design_acceleration(qdd_r, u_r))
@@ -443,3 +477,62 @@ class VibrationController:
         if not np.all(np.isfinite(tau)):
             raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
         return LqrOutput(tau, Q_er, Q_ee, self._solution.residual, self._solution)
+
+    @property
+    def solution(self) -> RiccatiSolution | None:
+        """The RiccatiSolution of the gain in use (None before the first sample and while
+        disabled)."""
+        return self._solution
+
+    def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        """Let `step_bound` read its samples from inputs (66,) [w1, w2, w1d, w2d, q, qd, qdd_r,
+        u_r, M2, M3] (fsr.lqr_native.INPUTS) and write [tau, Q_er, Q_ee] into outputs (30,):
+        for a host whose variables lie so (the LQR FMU), the kernel reads and writes them in
+        place. Both float64, C-contiguous, alive while bound."""
+        self._bound = lqr_native.Port(inputs, outputs)
+        if self.native is not None:
+            self.native.bind(inputs, outputs)
+
+    def step_bound(self, t: float, T: float) -> None:
+        """`step` at t_k = t [s] with period T [s] on the bound inputs, its tau, Q_er, Q_ee into
+        the bound outputs (see `bind`); the gain's solution is `solution`."""
+        if self.native is not None:
+            self._native_sample(t, T, self.native.bound)
+            return
+        inputs, outputs = self._bound.inputs, self._bound.outputs
+        w1, w2, w1d, w2d = inputs[0:5], inputs[5:10], inputs[10:15], inputs[15:20]
+        out = self.step(t, T, inputs[20:36], inputs[36:52], inputs[52:58], inputs[58:64],
+                        inputs[64:66], w1, w2, w1d, w2d)
+        outputs[:N_E], outputs[N_E:2 * N_E], outputs[2 * N_E:] = out.tau, out.Q_er, out.Q_ee
+
+    def _native_step(self, t, T, q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d) -> LqrOutput:
+        """`step` in the compiled kernel, on its own input and output vectors."""
+        native = self.native
+        native.set_inputs(q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d)
+        self._native_sample(t, T, native.own)
+        outputs = native.own.outputs.copy()
+        return LqrOutput(outputs[:N_E], outputs[N_E:2 * N_E], outputs[2 * N_E:],
+                         self._solution.residual, self._solution)
+
+    def _native_sample(self, t: float, T: float, port: lqr_native.Port) -> None:
+        """One sample in the kernel on port (its inputs set); scipy's solution where no warm
+        start is accepted."""
+        native = self.native
+        update = self.gain_due(t, T)
+        code = native.step(t, T, update, port)
+        if code == lqr_native.NEEDS_REFERENCE:
+            Q, R = self.riccati.Q, self.riccati.R
+            code = native.reference(reference_solution(native.AB[:, :N_X], native.AB[:, N_X:], Q, R), t)
+            if code == lqr_native.NOT_FINITE:
+                raise LqrNumericalError("Riccati equation (57): scipy returned a non-finite Khat")
+            code = code or native.output(port)
+        if code == lqr_native.SINGULAR:
+            raise np.linalg.LinAlgError("a design-model mass matrix (M_r or M) or R + Bhat^T Khat "
+                                        "Bhat is singular (or not finite)")
+        if code == lqr_native.NOT_FINITE:
+            raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
+        if update:
+            self._gain_time = t
+            self._solution = RiccatiSolution(native.Khat.copy(), native.gain.copy(),
+                                             native.closed.copy(), native.residual,
+                                             native.newton_steps, native.used_reference)

@@ -1,4 +1,4 @@
-"""Issue 4 through FMPy: the FMU gives the numpy controller's moments for the same inputs,
+"""The LQR FMU through FMPy: the FMU gives the numpy controller's moments for the same inputs,
 samples and holds, computes rho only when it is read, and reports bad parameters at
 exitInitializationMode and refuses every step."""
 import importlib.util

@@ -1,4 +1,4 @@
-"""Issue 4, numpy side: ZOH pair, Riccati solution and gain, sensor inversion, design models."""
+"""The vibration controller, numpy side: ZOH pair, Riccati solution and gain, sensor inversion, design models."""
 from dataclasses import replace
 
 import numpy as np
