@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 import scipy.linalg
@@ -409,8 +410,9 @@ class VibrationController:
     """The LQR of Secs. V-VI with its state between samples (warm start, gain in use)."""
 
     def __init__(self, robot: Robot, settings: LqrSettings, design: DesignModel | None = None,
-                 native: bool = True):
-        """native: run the samples in the compiled kernel when it is built (False: numpy)."""
+                 native: bool = True, kernel_folder: Path = lqr_native.HERE):
+        """native: run the samples in the compiled kernel when it is built in kernel_folder
+        (beside fsr.lqr_native by default, as `master build` stages it; False: numpy)."""
         self.settings = settings
         self.design = design or DesignModel.cached(robot)
         self.collocation = Collocation(robot)
@@ -420,7 +422,7 @@ class VibrationController:
             self.design, self.collocation, Q, R, design_model=settings.design_model,
             compensation=settings.compensation, state_source=settings.state_source,
             tolerance=RICCATI_TOLERANCE, truncation_share=TRUNCATION_SHARE, newton_steps=NEWTON_STEPS,
-            doubling_steps=DOUBLING_STEPS, extrapolation_points=EXTRAPOLATION_POINTS,
+            doubling_steps=DOUBLING_STEPS, extrapolation_points=EXTRAPOLATION_POINTS, folder=kernel_folder,
         ) if native and settings.enabled else None
         self._gain_time: float | None = None
         self._solution: RiccatiSolution | None = None  # of the gain in use

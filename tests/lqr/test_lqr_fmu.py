@@ -42,9 +42,11 @@ def sample_inputs(robot, k):
     {"compensation": 0, "design_model": 0, "gain_update_period": 0.0015},
     {"enabled": 0},
 ])
-def test_fmu_equals_numpy(fmu, parameters):
+def test_fmu_equals_the_controller_it_carries(fmu, kernel, parameters):
+    """The FMU against fsr.vibration on the compiled kernel of the same sources, which the
+    FMU carries (the kernel against numpy: test_lqr_native)."""
     robot = Robot()
-    controller = VibrationController(robot, LqrSettings(**parameters))
+    controller = VibrationController(robot, LqrSettings(**parameters), kernel_folder=kernel)
     lqr = fmu(parameters)
     lqr.fmu.exitInitializationMode()
     for k in range(3):

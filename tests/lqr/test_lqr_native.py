@@ -4,6 +4,7 @@ outputs over the docking manoeuvre; a stale or missing library is not used, and 
 without a C compiler says so in one line."""
 import shutil
 import zipfile
+from pathlib import Path
 from dataclasses import replace
 
 import numpy as np
@@ -16,8 +17,9 @@ from fsr import vibration as vib
 from fsr.partition import partition
 from fsr.robot import Robot, RobotParameters, paper_initial_state
 from fsr.vibration_model import DesignModel
-from master.cli import main as master
-from master.figures import read_run
+from fsr_cosim.build import package_name
+from fsr_cosim.figures import read_run
+from fsr_cosim.runs import RunRequest, run_apart
 from master.pack import pack_scenario
 from tests.conftest import REPO
 from tests.support.slaves import Loaded
@@ -35,21 +37,13 @@ def robot():
 
 
 @pytest.fixture(scope="module")
-def kernel():
-    """The kernel compiled from the current source into fsr/native, as `master build` does."""
-    lqr_native.build_lqr_kernel()
-    library = lqr_native.library()
-    assert library is not None
-    return library
-
-
-@pytest.fixture(scope="module")
 def design(robot):
     return DesignModel(robot)
 
 
 def controller(robot, design, kernel, native=True, **settings):
-    made = vib.VibrationController(robot, vib.LqrSettings(**settings), design=design, native=native)
+    made = vib.VibrationController(robot, vib.LqrSettings(**settings), design=design, native=native,
+                                   kernel_folder=kernel)
     assert (made.native is not None) == native
     return made
 
@@ -170,8 +164,9 @@ def docking(built_fmus, tmp_path_factory):
     t_k and the tracker's commands computed at t_k (held in the row of t_k+1)."""
     folder = tmp_path_factory.mktemp("docking")
     archive = pack_scenario(REPO / "ssp" / "docking_case2", built_fmus["lqr"].parent, folder / "docking.ssp")
-    assert master(["run", str(archive), "--stop", str(REPLAY_SECONDS), "--quiet", "--out", str(folder / "run"),
-                   "--output", "plant.*", "--output", "tracker.u_r", "--output", "tracker.F"]) == 0
+    summary, = run_apart([RunRequest(archive, stop=REPLAY_SECONDS, out=folder / "run",
+                                     columns=("plant.*", "tracker.u_r", "tracker.F"))])
+    assert summary["status"] == "completed"
     run = read_run(folder / "run")
     n = len(run.times) - 1
     inputs = {"q": run.vector("plant.q", 16)[:n], "qd": run.vector("plant.qd", 16)[:n],
@@ -290,18 +285,18 @@ def test_a_stale_or_missing_library_is_not_used(tmp_path, robot, design):
 
 
 def test_without_a_c_compiler_the_build_warns_in_one_line(tmp_path, monkeypatch):
-    fmus = tmp_path / "fmus"
-    shutil.copytree(REPO / "fmus" / "fsr", fmus / "fsr", ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.npz"))
+    package = tmp_path / "fsr"  # a staged copy of the shared package, as `master build` makes it
+    shutil.copytree(REPO / "fmus" / "fsr", package, ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.npz"))
     monkeypatch.setenv("CC", str(tmp_path / "no-compiler"))
-    alone = lqr_native.build_in(fmus, None)
+    alone = lqr_native.build_in(package, None)
     assert alone.startswith("the LQR's compiled kernel was not built (") and "no-compiler" in alone
     assert "numpy" in alone and "\n" not in alone
-    both = lqr_native.build_in(fmus, "the plant's compiled kernel was not built (x); numpy")
+    both = lqr_native.build_in(package, "the plant's compiled kernel was not built (x); numpy")
     assert both.startswith("the plant's compiled kernel was not built (x)") and "LQR" in both and "\n" not in both
-    assert not (fmus / "fsr" / "native" / lqr_native.LIBRARY).exists()
-    assert (fmus / "fsr" / "native" / "design_model.npz").is_file()  # the fit needs no compiler
+    assert not (package / "native" / lqr_native.LIBRARY).exists()
+    assert (package / "native" / "design_model.npz").is_file()  # the fit needs no compiler
     monkeypatch.delenv("CC")
-    assert lqr_native.build_in(fmus, None) is None and lqr_native.library(fmus / "fsr" / "native") is not None
+    assert lqr_native.build_in(package, None) is None and lqr_native.library(package / "native") is not None
 
 
 def test_cached_design_model_is_the_fit_of_its_robot(tmp_path, robot, design):
@@ -325,14 +320,14 @@ def test_cached_design_model_is_the_fit_of_its_robot(tmp_path, robot, design):
 
 
 def test_the_lqr_fmu_carries_the_kernel_and_the_design_model(built_fmus):
+    package = package_name(REPO / "fmus" / "fsr")
     with zipfile.ZipFile(built_fmus["lqr"]) as fmu:
         members = set(fmu.namelist())
-    assert {"resources/fsr/native/libfsr_lqr.so", "resources/fsr/native/lqr_kernel.c",
-            "resources/fsr/native/design_model.npz"} <= members
+    assert {f"resources/{package}/native/libfsr_lqr.so", f"resources/{package}/native/lqr_kernel.c",
+            f"resources/{package}/native/design_model.npz"} <= members
 
 
 def test_a_library_that_does_not_load_falls_back_to_numpy_with_one_warning(tmp_path, caplog):
-    from fsr import lqr_native
     (tmp_path / lqr_native.LIBRARY).write_bytes(b"not a shared library" * 100)
     lqr_native._open.cache_clear()
     with caplog.at_level("WARNING", logger=lqr_native.LOG.name):
