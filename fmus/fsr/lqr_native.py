@@ -61,8 +61,10 @@ class LqrKernelLimitError(ValueError):
     """A design model, warm start or vector that does not fit the kernel's fixed layout."""
 
 
+@functools.cache
 def source_digest(source: Path = SOURCE) -> str:
-    """The digest a library built from the kernel source (default: this package's) reports."""
+    """The digest a library built from the kernel source (default: this package's) reports
+    (read once: see _open)."""
     return hashlib.sha256(source.read_bytes()).hexdigest()
 
 
@@ -118,7 +120,11 @@ _SAVE_DESIGN_MODEL = ("from {package}.robot import Robot; from {package}.vibrati
 
 @functools.cache
 def _open(path: Path) -> ctypes.CDLL | None:
-    """The library at path, verified, or None with one logged warning saying why."""
+    """The library at path, verified, or None (with one logged warning saying why when there
+    is a file that cannot be used). Kept for the process: a host that runs the FMU again after
+    deleting the folder of its first run (the FMU's modules stay loaded) keeps the kernel."""
+    if not path.is_file():
+        return None
     try:
         library = ctypes.CDLL(str(path))
         library.fsr_lqr_digest.restype = ctypes.c_char_p
@@ -142,8 +148,7 @@ def _open(path: Path) -> ctypes.CDLL | None:
 
 def library(folder: Path = HERE) -> ctypes.CDLL | None:
     """The kernel in folder when it exists and was built from the current source."""
-    path = folder / LIBRARY
-    return _open(path) if path.is_file() else None
+    return _open(folder / LIBRARY)
 
 
 # ---------------------------------------------------------------------------- the structures

@@ -34,6 +34,7 @@ takes them from there when the digest is the robot's, and fits otherwise.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 from dataclasses import astuple, dataclass
 from pathlib import Path
@@ -135,9 +136,24 @@ def fit_digest(robot: Robot, samples: int = FIT_SAMPLES, seed: int = 0) -> str:
     model's sources."""
     digest = hashlib.sha256(repr((astuple(robot.parameters), samples, seed, FIT_TOLERANCE,
                                   STRUCTURAL_ZERO)).encode())
-    for name in _SOURCES:
-        digest.update((_HERE / name).read_bytes())
+    digest.update(_sources())
     return digest.hexdigest()
+
+
+@functools.cache
+def _sources() -> bytes:
+    """The model's sources, read once: a host may run the FMU again after deleting the folder
+    of its first run, the FMU's modules staying loaded."""
+    return b"".join((_HERE / name).read_bytes() for name in _SOURCES)
+
+
+@functools.cache
+def _saved(path: Path) -> dict | None:
+    """The terms saved at path (DesignModel.save), read once (see _sources); None without."""
+    if not path.is_file():
+        return None
+    with np.load(path) as saved:
+        return {name: saved[name] for name in saved.files}
 
 
 class DesignModel:
@@ -183,19 +199,18 @@ class DesignModel:
     def cached(cls, robot: Robot, path: Path = CACHE) -> "DesignModel":
         """The model of robot from the terms saved at path when they were fitted to this robot
         by the current sources (see fit_digest), else a new fit."""
-        if path.is_file():
-            with np.load(path) as saved:
-                if str(saved["digest"]) == fit_digest(robot):
-                    model = cls.__new__(cls)
-                    model.robot, model.digest = robot, str(saved["digest"])
-                    model._term_feature, model._term_entry, model._term_coefficient = (
-                        saved["feature"], saved["entry"], saved["coefficient"])
-                    model._fields = [_Field(str(name), tuple(int(n) for n in shape if n), slice(start, stop))
-                                     for name, shape, start, stop in zip(
-                                         saved["names"], saved["shapes"], saved["starts"], saved["stops"])]
-                    model._n_entries = int(saved["n_entries"])
-                    model._K = saved["K"]
-                    return model
+        saved = _saved(path)
+        if saved is not None and str(saved["digest"]) == fit_digest(robot):
+            model = cls.__new__(cls)
+            model.robot, model.digest = robot, str(saved["digest"])
+            model._term_feature, model._term_entry, model._term_coefficient = (
+                saved["feature"], saved["entry"], saved["coefficient"])
+            model._fields = [_Field(str(name), tuple(int(n) for n in shape if n), slice(start, stop))
+                             for name, shape, start, stop in zip(
+                                 saved["names"], saved["shapes"], saved["starts"], saved["stops"])]
+            model._n_entries = int(saved["n_entries"])
+            model._K = saved["K"]
+            return model
         return cls(robot)
 
     def save(self, path: Path = CACHE) -> None:

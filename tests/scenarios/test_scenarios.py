@@ -1,7 +1,10 @@
 """The paper's findings, end to end: every scenario of SPEC section 5 run through the master's
 run_scenario (fsr_cosim.runs, each run in a process of its own, two at a time) and judged by
 its summary (docs/metrics.md)."""
+import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -110,3 +113,22 @@ def test_eq_50_diverges_in_the_first_step_and_eq_59_does_not(run):
     assert not summary["metrics"]["tracking"]["docked"]
     stable, _ = run("docking_case2")
     assert not stable["metrics"]["divergence"]["detected"]
+
+
+def test_a_process_runs_a_scenario_again_after_the_first_runs_folder_is_gone(archives, tmp_path):
+    """A worker of a sweep runs many scenarios; each run unpacks its FMUs into a folder that
+    is deleted after it, while the FMUs' modules stay loaded. The second run must still find
+    what the first loaded (the design model's fit, the kernels): it completes, docks, and its
+    plant runs the compiled kernel (numpy would cost 20 times as much per step)."""
+    script = (
+        "import json, sys\nfrom pathlib import Path\nfrom fsr_cosim.runs import RunRequest, run_here\n"
+        "for step in (1e-3, 1.25e-3):\n"
+        "    s = run_here(RunRequest(Path(sys.argv[1]), step=step, stop=1.2))\n"
+        "    print(json.dumps([s['status'], s['metrics']['tracking']['docked'], s['fmu_time_s']['plant'] / s['steps']]))\n")
+    done = subprocess.run([sys.executable, "-c", script, str(archives["docking_case2"])],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    (first_status, first_docked, first_plant), (second_status, second_docked, second_plant) = (
+        json.loads(line) for line in done.stdout.splitlines())
+    assert first_status == second_status == "completed" and first_docked and second_docked
+    assert second_plant < 5 * first_plant

@@ -177,12 +177,17 @@ def build_kernel(folder: Path = HERE) -> Path:
 
 def _library(path: Path) -> ctypes.CDLL | None:
     """The kernel at path when it exists and was built from the current sources."""
-    return _open(path) if path.is_file() else None
+    return _open(path)
 
 
 @functools.cache
 def _open(path: Path) -> ctypes.CDLL | None:
-    """The library at path, verified, or None with one logged warning saying why."""
+    """The library at path, verified, or None (with one logged warning saying why when there
+    is a file that cannot be used). Kept for the process: a host that runs the FMU again after
+    deleting the folder of its first run (as a master unpacking each run anew does: the FMU's
+    modules stay loaded) keeps the kernel it had."""
+    if not path.is_file():
+        return None
     try:
         library = ctypes.CDLL(str(path))
         library.fsr_kernel_digest.restype = ctypes.c_char_p
