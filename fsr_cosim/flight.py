@@ -11,8 +11,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from .cluster import dask_client
 from .runs import RunRequest
-from .sweep import SWEEP_JSON, SWEEP_PNG, BisectSpec, dask_client, sweep_on
+from .sweep import SWEEP_JSON, SWEEP_PNG, BisectSpec, sweep_on
 
 SCENARIO = "docking_case2"
 DELAY_TOLERANT = ("tracker.delay_compensation=1",)

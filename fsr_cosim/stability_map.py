@@ -4,9 +4,9 @@ submitted as soon as its last one returned, so the variants' searches run concur
 
 Workers: a LocalCluster of `workers` processes (one thread each, BLAS on one thread) unless
 the address of a running scheduler is given; there the workers need this project installed
-and the scenario at the same path (the run results come back to the client, which writes
-them). Each run loads its FMUs in the worker's own process (pythonfmu FMUs cannot be
-unloaded; nothing FMU-related crosses a process boundary).
+and nothing else: the scenario travels to them as data and the run results come back to the
+client, which writes them (fsr_cosim.cluster, docs/cluster.md). Each run loads its FMUs in the
+worker's own process (pythonfmu FMUs cannot be unloaded).
 
 Output folder: stability_map.json, stability_map.csv, stability_map.png and runs/<variant>/
 step_<T>/ with each run's summary.json and probe.json (the verdict); the runs write no CSV
@@ -22,9 +22,10 @@ from pathlib import Path
 
 from master.plotting import DPI, new_figure
 
+from .cluster import dask_client
 from .runs import RunRequest
 from .stability import Bracket, Variant
-from .sweep import BisectSpec, Line, dask_client, run_lines
+from .sweep import BisectSpec, Line, run_lines
 
 MAP_JSON, MAP_CSV, MAP_PNG = "stability_map.json", "stability_map.csv", "stability_map.png"
 CSV_FIELDS = ("variant", "description", "overrides", "algorithm", "largest_docking_T_s",

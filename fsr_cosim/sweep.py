@@ -7,7 +7,8 @@ A key is a parameter ``INSTANCE.PARAM`` (or several set to the same value, joine
 RunRequest (fsr_cosim.runs) judged by its own tracking metrics (docs/metrics.md). Each line's
 next run is submitted as soon as its last one returned, so the lines' searches run
 concurrently. The stability map (fsr_cosim.stability_map) is one sweep: a line per variant,
-bisection on ``step``.
+bisection on ``step``. The runs go to the workers with the scenario as data and come back
+as data (fsr_cosim.cluster): a cluster needs no disk in common with the client.
 
 Output folder: sweep.csv (a row per run: the line's values, the bisected value, outcome,
 docked and the metrics), sweep.json (the definition, every line with its runs and, for a
@@ -16,25 +17,23 @@ probe.json (the verdict).
 """
 from __future__ import annotations
 
-import contextlib
 import csv
 import itertools
 import json
 import math
-import os
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from master.errors import MasterError, Problem, SspError
 from master.plotting import DPI, new_figure
 
+from .cluster import RETRIES, ClusterError, dask_client, scenario_folder, scenarios_on_workers
 from .runs import RunRequest, run_here
 from .stability import PERIOD_DIGITS, Bisection, Bracket, StabilityError, describe, tracking_of_metrics
 
 SWEEP_CSV, SWEEP_JSON, SWEEP_PNG = "sweep.csv", "sweep.json", "sweep.png"
-SINGLE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
 COUPLING_KEYS = ("delay:", "rate:")
 RUN_FIELDS = ("outcome", "docked", "settling_time_s", "error_at_1s_m", "error_at_1s_rad",
               "tip_peak_1_m", "tip_peak_2_m", "divergence_time_s", "wall_s")
@@ -202,6 +201,12 @@ def run_probe(request: RunRequest) -> ProbeResult:
                        summary)
 
 
+def run_probe_on_worker(digest: str, request: RunRequest) -> ProbeResult:
+    """run_probe on a Dask worker, of the scenario with this digest that the worker holds
+    (fsr_cosim.cluster) in place of the client's path in `request`."""
+    return run_probe(replace(request, scenario=scenario_folder(digest)))
+
+
 @dataclass
 class Line:
     """One line of a sweep: a name, the values of the varied keys (text), the request they
@@ -241,24 +246,17 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "=._-+" else "_" for c in name)
 
 
-@contextlib.contextmanager
-def dask_client(workers: int | None, scheduler: str | None) -> Iterator:
-    """A Dask client: of the running scheduler at `scheduler` (tcp://HOST:PORT), else of a
-    LocalCluster of `workers` processes (default: cores), one thread each, BLAS on one thread."""
-    from distributed import Client, LocalCluster
-    if scheduler:
-        with Client(scheduler, set_as_default=False) as client:
-            yield client
-        return
-    with LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", env=SINGLE_THREAD_ENV) as cluster, \
-            Client(cluster, set_as_default=False) as client:
-        yield client
-
-
 def run_lines(client, lines: Sequence[Line], key: str | None, out: Path, label: str, progress: bool) -> None:
-    """Run every line's search to its end on `client`, writing each run into out/runs."""
-    from distributed import as_completed
+    """Run every line's search to its end on `client`, writing each run into out/runs. The
+    workers are checked and given the scenarios first (fsr_cosim.cluster.scenarios_on_workers);
+    a run on a worker that dies is run again on another."""
+    with scenarios_on_workers(client, [line.request.scenario for line in lines]) as digests:
+        _search(client, digests, lines, key, out, label, progress)
+
+
+def _search(client, digests: dict[Path, str], lines: Sequence[Line], key: str | None, out: Path, label: str,
+            progress: bool) -> None:
+    from distributed import KilledWorker, as_completed
     from tqdm import tqdm
     by_name = {line.name: line for line in lines}
     pending = as_completed(loop=client.loop)
@@ -266,8 +264,9 @@ def run_lines(client, lines: Sequence[Line], key: str | None, out: Path, label: 
 
     def submit(line: Line) -> None:
         for value in line.search.take():
-            future = client.submit(run_probe, line.request_for(value, key), pure=False,
-                                   key=f"probe-{line.name}-{value!r}")
+            request = line.request_for(value, key)
+            future = client.submit(run_probe_on_worker, digests[request.scenario], request, pure=False,
+                                   key=f"probe-{line.name}-{value!r}", retries=RETRIES)
             running[future.key] = (line.name, value)
             pending.add(future)
 
@@ -277,8 +276,12 @@ def run_lines(client, lines: Sequence[Line], key: str | None, out: Path, label: 
     with tqdm(total=total, unit="run", desc=label, disable=not progress, file=sys.stderr) as bar:
         for future in pending:
             name, value = running.pop(future.key)
-            result: ProbeResult = future.result()
             at = f" at {key}={value!r}" if value is not None else ""
+            try:
+                result: ProbeResult = future.result()
+            except KilledWorker as error:
+                raise ClusterError(f"{name}{at}: lost: {error.allowed_failures + 1} worker(s) died running it, "
+                                   f"the last {error.last_worker.address}") from error
             if result.error is not None:
                 raise StabilityError(f"{name}{at}: {result.error}")
             line = by_name[name]
