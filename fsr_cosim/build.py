@@ -38,6 +38,8 @@ from pythonfmu.builder import FmuBuilder
 from master import __version__
 from master.errors import MasterError
 
+from . import fmi_binary
+
 SHARED_PACKAGE = "fsr"
 BUILD_MODULE = "_build"  # the module of the staged package that says which build it is
 
@@ -165,16 +167,19 @@ def build_fmus(sources: Sources, out_dir: Path, names: list[str] | None = None,
         kernel_problem = build_lqr_in(shared, build_kernel(shared))
         if kernel_problem:
             warn(kernel_problem)
-        return [_build_one(scripts[name], shared, Path(stage), out_dir / f"{name}.fmu")
+        binary = fmi_binary.binary_or_warning(sources.scripts / "binary", warn)
+        return [_build_one(scripts[name], shared, Path(stage), out_dir / f"{name}.fmu", binary, sources.scripts / "binary")
                 for name in names or list(scripts)]
 
 
-def _build_one(script: Path, shared: Path, stage: Path, target: Path) -> Path:
-    """Build one FMU from its script with the staged shared package, and validate it."""
+def _build_one(script: Path, shared: Path, stage: Path, target: Path, binary: bytes | None, binary_dir: Path) -> Path:
+    """Build one FMU from its script with the staged shared package, give it the project's
+    FMI binary (fsr_cosim.fmi_binary), and validate it."""
     try:
         FmuBuilder.build_FMU(stage_script(script, shared.name, stage), dest=target, project_files=[shared])
     except Exception as error:  # pythonfmu raises whatever the script raised
         raise BuildError(f"building {script}: {error}") from error
+    fmi_binary.install(target, binary, binary_dir)
     problems = validate_fmu(str(target))
     if problems:
         raise BuildError(f"{target}: " + "; ".join(problems))

@@ -12,13 +12,12 @@ InitialUnknowns. This base class
   none for a plant (no direct feedthrough), every input for a sampled controller, whose
   commands for [t_k, t_k+1) are computed in doStep(t_k) from the inputs set at t_k.
 
-It also owns the error protocol. pythonfmu turns a Python exception into fmi2Fatal and
-then releases the instance twice when the tool calls fmi2FreeInstance (the process crashes
-later, at garbage collection). So no exception may leave an FMU: subclasses implement
-`initialise()` and `step(t, h)` instead of the pythonfmu callbacks; a problem found at
-initialisation (an invalid parameter) is logged as an error at exitInitializationMode and
-every later doStep returns fmi2Discard with that message; a failed step returns fmi2Discard
-with a message naming the time.
+It also owns the error protocol, with the project's FMI binary (fmus/binary): subclasses
+implement `initialise()` and `step(t, h)` instead of the pythonfmu callbacks. A problem found
+at initialisation (an invalid parameter) raises out of exit_initialization_mode, which the
+binary returns as fmi2Error with the message; a failed step is logged with a message naming
+the time and returns fmi2Discard. The binary reads and writes Real variables directly in
+`fmi_real_buffer`, except those listed in `fmi_real_read_hooks` (read through get_real).
 
 It is the only module of ``fsr`` that knows FMI; the model modules never import it.
 """
@@ -56,6 +55,13 @@ class ArraySlave(Fmi2Slave):
         self._buffer = np.zeros(CAPACITY)
         self._is_real = np.zeros(CAPACITY, dtype=bool)
         self._indices_of: dict[tuple, np.ndarray] = {}  # see _real_indices
+        #: value references whose get_real computes the value (the binary asks Python for them)
+        self.fmi_real_read_hooks: set[int] = set()
+
+    @property
+    def fmi_real_buffer(self) -> np.ndarray:
+        """Every Real variable's value at its value reference, for the FMI binary."""
+        return self._buffer
 
     # ------------------------------------------------------------------ declaration
     def real_vector(self, name: str, size: int, causality: Fmi2Causality, description: str,
@@ -145,16 +151,9 @@ class ArraySlave(Fmi2Slave):
         raise NotImplementedError
 
     def exit_initialization_mode(self):
-        self._initialisation_error = None
-        try:
-            self.initialise()
-        except self.EXPECTED_ERRORS as error:
-            self._initialisation_error = str(error)
-            self.log(f"{self.instance_name}: {error}", Fmi2Status.error)
+        self.initialise()  # an invalid parameter raises: fmi2Error with its message
 
     def do_step(self, current_time, step_size):
-        if getattr(self, "_initialisation_error", None):
-            return self.fail(f"not initialised at t = {current_time:.9g} s: {self._initialisation_error}")
         if not step_size > 0:
             return self.fail(f"step size {step_size} at t = {current_time:.9g} s: must be > 0")
         try:

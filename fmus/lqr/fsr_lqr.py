@@ -58,6 +58,7 @@ class Lqr(ArraySlave):
         self.rho = self.real_scalar("rho", _OUT, "spectral radius of Ahat - Bhat Kgain of the "
                                     "gain in use (1); 0 when disabled")
         self._rho_due = False  # rho of the last step not yet computed (see get_real)
+        self.fmi_real_read_hooks.add(self._rho_vr)
         self.riccati_residual = self.real_scalar(
             "riccati_residual", _OUT, "relative residual ||Res||_F/||Khat||_F of Eq. (57) "
             "for the gain in use (1); 0 when disabled")

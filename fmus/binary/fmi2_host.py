@@ -1,0 +1,101 @@
+"""The Python half of the project's FMI 2.0 binary (fsr_fmi2.c, beside this file).
+
+fsr_fmi2.c calls these functions with the GIL held; everything else it does in C. Each FMU
+carries this module under a name of its own build (see fsr_cosim.fmi_binary), so FMUs in one
+process never share it. The slave is a pythonfmu ``Fmi2Slave``; the binary reads and writes
+its Real variables directly in ``slave.fmi_real_buffer`` (a float64 array indexed by value
+reference) when the slave has one, except those in ``slave.fmi_real_read_hooks`` (value
+references whose getter computes the value: read through ``get_real``).
+"""
+import importlib
+from array import array
+import sys
+import traceback
+from pathlib import Path
+
+# the variable table: one byte per value reference (fsr_fmi2.c reads the same numbers)
+REAL, INTEGER, BOOLEAN, STRING = 1, 2, 3, 4
+SET_BEFORE_STEPS, SET_DURING_STEPS, READ_BY_PYTHON = 0x10, 0x20, 0x40
+TYPES = {"Real": REAL, "Integer": INTEGER, "Boolean": BOOLEAN, "String": STRING}
+METHODS = {REAL: "real", INTEGER: "integer", BOOLEAN: "boolean"}
+FORMATS = {REAL: "d", INTEGER: "i", BOOLEAN: "i"}
+CONVERT = {REAL: float, INTEGER: int, BOOLEAN: bool}
+STARTED_BY_AN_FMU = "_fsr_fmi2_started_by_an_fmu"
+
+
+def prepare(site_packages: str, started: int) -> None:
+    """When an FMU's binary started this interpreter (this one, or an earlier FMU's), put the
+    site-packages recorded at build time first on sys.path, as in the build's environment."""
+    if started:
+        setattr(sys, STARTED_BY_AN_FMU, True)
+        if not hasattr(sys, "argv"):
+            sys.argv = [""]
+    if getattr(sys, STARTED_BY_AN_FMU, False) and site_packages not in sys.path:
+        import site
+        before = list(sys.path)
+        site.addsitedir(site_packages)
+        sys.path[:] = [p for p in sys.path if p not in before] + before
+
+
+def instantiate(module_name: str, class_name: str, instance_name: str, resources: str, visible: int):
+    """A new slave -> (slave, variable table (bytes), Real buffer or None, log queue, names)."""
+    slave_class = getattr(importlib.import_module(module_name), class_name)
+    slave = slave_class(instance_name=instance_name, resources=resources, visible=bool(visible))
+    size = max(slave.vars, default=-1) + 1
+    table, names = bytearray(size), [""] * size
+    hooks = set(getattr(slave, "fmi_real_read_hooks", ()))
+    buffer = getattr(slave, "fmi_real_buffer", None)
+    if buffer is not None and not (buffer.dtype == "float64" and buffer.flags.c_contiguous and buffer.flags.writeable):
+        raise TypeError(f"{class_name}.fmi_real_buffer must be a writable C-contiguous float64 array")
+    for vr, variable in slave.vars.items():
+        kind = next((TYPES[c.__name__] for c in type(variable).__mro__ if c.__name__ in TYPES), 0)
+        causality, variability = variable.causality.name, variable.variability.name
+        flags = kind
+        if causality in ("parameter", "input") and variability != "constant":
+            flags |= SET_BEFORE_STEPS
+        if causality == "input" or (causality == "parameter" and variability == "tunable"):
+            flags |= SET_DURING_STEPS
+        if kind == REAL and (buffer is None or vr in hooks):
+            flags |= READ_BY_PYTHON
+        if kind == REAL and buffer is not None and vr >= buffer.size:
+            raise ValueError(f"{class_name}: Real value reference {vr} is outside fmi_real_buffer")
+        table[vr], names[vr] = flags, variable.name
+    return slave, bytes(table), buffer, slave._get_log_queue(), tuple(names)
+
+
+def get_values(slave, kind: int, references: memoryview, values: memoryview) -> None:
+    """values[:] = the slave's values of `references` (pythonfmu's get_<type>)."""
+    found = getattr(slave, f"get_{METHODS[kind]}")(references.cast("I").tolist())
+    values.cast(FORMATS[kind])[:] = array(FORMATS[kind], [CONVERT[kind](v) for v in found])
+
+
+def set_values(slave, kind: int, references: memoryview, values: memoryview) -> None:
+    """The slave's `references` = values (pythonfmu's set_<type>)."""
+    convert = CONVERT[kind]
+    getattr(slave, f"set_{METHODS[kind]}")(references.cast("I").tolist(),
+                                            [convert(v) for v in values.cast(FORMATS[kind])])
+
+
+def get_strings(slave, references: memoryview) -> bytes:
+    """The slave's strings of `references`, UTF-8, each ended by a NUL."""
+    return b"".join(s.encode() + b"\0" for s in slave.get_string(references.cast("I").tolist()))
+
+
+def set_strings(slave, references: memoryview, values: list) -> None:
+    slave.set_string(references.cast("I").tolist(), values)
+
+
+def drain(queue: list) -> list:
+    """pythonfmu's log queue as [(status, message)], emptied."""
+    messages = [(int(m.status), str(m.msg)) for m in queue]
+    del queue[:]
+    return messages
+
+
+def describe(error: BaseException, trace) -> str:
+    """An exception as one line: its type, message and where it was raised."""
+    text = " ".join(f"{type(error).__name__}: {error}".split())
+    frames = traceback.extract_tb(trace) if trace is not None else []
+    if frames:
+        text += f" ({Path(frames[-1].filename).name}:{frames[-1].lineno})"
+    return text

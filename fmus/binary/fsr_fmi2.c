@@ -1,0 +1,966 @@
+/* The project's FMI 2.0 co-simulation binary: every fmi2 function of a co-simulation FMU,
+ * hosting the FMU's pythonfmu slave class (resources/<module>.py) in CPython.
+ *
+ * Python is found at run time, never linked: when the host process already has an
+ * interpreter (its symbols are visible through RTLD_DEFAULT, as in FMPy, statically linked or
+ * not) that interpreter and its GIL are used; otherwise the libpython recorded at build time
+ * in resources/fsr_fmi2.txt (or $FSR_FMU_LIBPYTHON) is opened RTLD_GLOBAL, started once per
+ * process and never finalized. Every call into Python holds the GIL through
+ * PyGILState_Ensure/Release, from whatever thread the host calls.
+ *
+ * The FMI 2.0 co-simulation state machine is enforced here: a call not allowed in the
+ * instance's state, an unknown value reference, a variable set when FMI does not allow it, a
+ * communication point that is not the FMU's time, or a Python exception returns fmi2Error
+ * with a logged message and leaves the instance in the error state (only fmi2Reset,
+ * fmi2Terminate, fmi2FreeInstance and the getters are then accepted). fmi2Fatal is returned
+ * only when fmi2Reset cannot create the slave again.
+ *
+ * Real variables are read and written in the slave's float64 buffer (indexed by value
+ * reference) without calling Python; the Python side is fmi2_host.py, packed beside it.
+ */
+#include <dlfcn.h>
+#include <float.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/types.h>
+
+#include "fmi2Functions.h"
+
+#define EXPORT __attribute__((visibility("default")))
+#define CONFIG_FILE "fsr_fmi2.txt"
+#define MESSAGE_SIZE 2048
+/* a communication point within this fraction of the step (plus rounding of t) is the FMU's time */
+#define TIME_TOLERANCE 1e-6
+
+/* ------------------------------------------------------------------ the Python C API, by pointer */
+typedef struct _object PyObject;
+typedef ssize_t Py_ssize_t;
+typedef int PyGILState_STATE;
+typedef struct {
+    void *buf;
+    PyObject *obj;
+    Py_ssize_t len;
+    Py_ssize_t itemsize;
+    int readonly;
+    int ndim;
+    char *format;
+    Py_ssize_t *shape;
+    Py_ssize_t *strides;
+    Py_ssize_t *suboffsets;
+    void *internal;
+} Py_buffer;
+#define PyBUF_WRITABLE 0x0001
+#define PyBUF_ND 0x0008
+#define PyBUF_READ 0x100
+#define PyBUF_WRITE 0x200
+
+static struct {
+    int (*IsInitialized)(void);
+    void (*InitializeEx)(int);
+    void *(*SaveThread)(void);
+    PyGILState_STATE (*GILEnsure)(void);
+    void (*GILRelease)(PyGILState_STATE);
+    const char *(*GetVersion)(void);
+    void (*IncRef)(PyObject *);
+    void (*DecRef)(PyObject *);
+    PyObject *(*ImportModule)(const char *);
+    PyObject *(*GetAttrString)(PyObject *, const char *);
+    PyObject *(*Call)(PyObject *, ...);
+    PyObject *(*FromDouble)(double);
+    PyObject *(*FromLong)(long);
+    long (*AsLong)(PyObject *);
+    PyObject *(*FromString)(const char *);
+    const char *(*AsUTF8)(PyObject *);
+    Py_ssize_t (*ListSize)(PyObject *);
+    PyObject *(*ListItem)(PyObject *, Py_ssize_t);
+    int (*ListAppend)(PyObject *, PyObject *);
+    PyObject *(*ListNew)(Py_ssize_t);
+    int (*ListSetItem)(PyObject *, Py_ssize_t, PyObject *);
+    int (*Contains)(PyObject *, PyObject *);
+    PyObject *(*TupleItem)(PyObject *, Py_ssize_t);
+    char *(*BytesAsString)(PyObject *);
+    Py_ssize_t (*BytesSize)(PyObject *);
+    PyObject *(*MemoryView)(char *, Py_ssize_t, int);
+    void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
+    void (*ErrNormalize)(PyObject **, PyObject **, PyObject **);
+    void (*ErrClear)(void);
+    int (*GetBuffer)(PyObject *, Py_buffer *, int);
+    void (*ReleaseBuffer)(Py_buffer *);
+    int (*IsTrue)(PyObject *);
+    PyObject *None;
+} py;
+
+static const struct { const char *name; size_t offset; } PY_SYMBOLS[] = {
+#define SYMBOL(field, name) {name, offsetof(__typeof__(py), field)}
+    SYMBOL(IsInitialized, "Py_IsInitialized"), SYMBOL(InitializeEx, "Py_InitializeEx"),
+    SYMBOL(SaveThread, "PyEval_SaveThread"), SYMBOL(GILEnsure, "PyGILState_Ensure"),
+    SYMBOL(GILRelease, "PyGILState_Release"), SYMBOL(GetVersion, "Py_GetVersion"),
+    SYMBOL(IncRef, "Py_IncRef"), SYMBOL(DecRef, "Py_DecRef"), SYMBOL(ImportModule, "PyImport_ImportModule"),
+    SYMBOL(GetAttrString, "PyObject_GetAttrString"), SYMBOL(Call, "PyObject_CallFunctionObjArgs"),
+    SYMBOL(FromDouble, "PyFloat_FromDouble"), SYMBOL(FromLong, "PyLong_FromLong"),
+    SYMBOL(AsLong, "PyLong_AsLong"), SYMBOL(FromString, "PyUnicode_FromString"),
+    SYMBOL(AsUTF8, "PyUnicode_AsUTF8"), SYMBOL(ListSize, "PyList_Size"),
+    SYMBOL(ListItem, "PyList_GetItem"), SYMBOL(ListAppend, "PyList_Append"),
+    SYMBOL(ListNew, "PyList_New"), SYMBOL(ListSetItem, "PyList_SetItem"),
+    SYMBOL(Contains, "PySequence_Contains"), SYMBOL(TupleItem, "PyTuple_GetItem"),
+    SYMBOL(BytesAsString, "PyBytes_AsString"), SYMBOL(BytesSize, "PyBytes_Size"),
+    SYMBOL(MemoryView, "PyMemoryView_FromMemory"), SYMBOL(ErrFetch, "PyErr_Fetch"),
+    SYMBOL(ErrNormalize, "PyErr_NormalizeException"), SYMBOL(ErrClear, "PyErr_Clear"),
+    SYMBOL(GetBuffer, "PyObject_GetBuffer"), SYMBOL(ReleaseBuffer, "PyBuffer_Release"),
+    SYMBOL(IsTrue, "PyObject_IsTrue"), SYMBOL(None, "_Py_NoneStruct"),
+#undef SYMBOL
+};
+
+static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
+static int python_resolved = 0;
+
+/* ------------------------------------------------------------------ instance */
+typedef enum { INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR, FATAL } State;
+static const char *const STATE_NAMES[] = {"instantiated", "initializationMode", "stepComplete",
+                                          "stepFailed", "terminated", "error", "fatal"};
+#define IN(state) (1u << (state))
+#define ANY_LIVE (IN(INSTANTIATED) | IN(INITIALIZATION_MODE) | IN(STEP_COMPLETE) | IN(STEP_FAILED) | IN(TERMINATED) | IN(ERROR))
+#define READABLE (IN(INITIALIZATION_MODE) | IN(STEP_COMPLETE) | IN(STEP_FAILED) | IN(TERMINATED) | IN(ERROR))
+#define WRITABLE (IN(INSTANTIATED) | IN(INITIALIZATION_MODE) | IN(STEP_COMPLETE))
+
+/* the variable table fmi2_host.table gives: one byte per value reference */
+enum { TYPE_MASK = 0x0f, REAL = 1, INTEGER = 2, BOOLEAN = 3, STRING = 4,
+       SET_BEFORE_STEPS = 0x10, SET_DURING_STEPS = 0x20, READ_BY_PYTHON = 0x40 };
+static const char *const TYPE_NAMES[] = {"", "Real", "Integer", "Boolean", "String"};
+
+typedef struct {
+    char *name;
+    char *resources; /* the folder */
+    char *guid, *module, *slave_class, *host_module, *libpython, *python_version, *site;
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment environment;
+    int logging_on, visible;
+    State state;
+    double time;
+    PyObject *host, *slave, *do_step, *queue, *names, *strings;
+    Py_buffer reals;
+    int has_reals;
+    unsigned char *table;
+    size_t n_vars;
+} Instance;
+
+/* ------------------------------------------------------------------ logging */
+static void emit(const Instance *fmu, fmi2Status status, const char *text)
+{
+    static const char *const CATEGORIES[] = {"logAll", "logStatusWarning", "logStatusDiscard",
+                                             "logStatusError", "logStatusFatal"};
+    char escaped[2 * MESSAGE_SIZE];
+    size_t n = 0;
+    if (!fmu->logger || (status == fmi2OK && !fmu->logging_on))
+        return;
+    for (const char *c = text; *c && n < sizeof escaped - 2; ++c) {
+        if (*c == '#')
+            escaped[n++] = '#'; /* FMI reads #...# as a variable reference */
+        escaped[n++] = *c;
+    }
+    escaped[n] = '\0';
+    fmu->logger(fmu->environment, fmu->name, status, CATEGORIES[status <= fmi2Fatal ? status : 0], "%s", escaped);
+}
+
+static void log_message(const Instance *fmu, fmi2Status status, const char *format, ...)
+{
+    char text[MESSAGE_SIZE];
+    va_list arguments;
+    va_start(arguments, format);
+    vsnprintf(text, sizeof text, format, arguments);
+    va_end(arguments);
+    emit(fmu, status, text);
+}
+
+/* fmi2Error (the instance goes to the error state) with a message naming the call */
+static fmi2Status fail(Instance *fmu, const char *call, const char *format, ...)
+{
+    char text[MESSAGE_SIZE];
+    int n = snprintf(text, sizeof text, "%s: ", call);
+    va_list arguments;
+    va_start(arguments, format);
+    vsnprintf(text + n, sizeof text - n, format, arguments);
+    va_end(arguments);
+    emit(fmu, fmi2Error, text);
+    if (fmu->state != FATAL)
+        fmu->state = ERROR;
+    return fmi2Error;
+}
+
+static int allowed(Instance *fmu, const char *call, unsigned states)
+{
+    if (states & IN(fmu->state))
+        return 1;
+    fail(fmu, call, "not allowed in state %s", STATE_NAMES[fmu->state]);
+    return 0;
+}
+
+/* ------------------------------------------------------------------ Python helpers (GIL held) */
+/* the pending Python exception as one line, through fmi2_host.describe */
+static void describe_exception(Instance *fmu, char *text, size_t size)
+{
+    PyObject *type = NULL, *value = NULL, *traceback = NULL, *line = NULL, *describe;
+    py.ErrFetch(&type, &value, &traceback);
+    py.ErrNormalize(&type, &value, &traceback);
+    describe = fmu->host ? py.GetAttrString(fmu->host, "describe") : NULL;
+    if (describe && value)
+        line = py.Call(describe, value, traceback ? traceback : py.None, NULL);
+    const char *utf8 = line ? py.AsUTF8(line) : NULL;
+    snprintf(text, size, "%s", utf8 ? utf8 : "a Python exception that could not be described");
+    py.ErrClear();
+    for (PyObject **object = (PyObject *[]){type, value, traceback, line, describe}, **end = object + 5; object < end; ++object)
+        if (*object)
+            py.DecRef(*object);
+}
+
+static fmi2Status python_failure(Instance *fmu, const char *call)
+{
+    char text[MESSAGE_SIZE];
+    describe_exception(fmu, text, sizeof text);
+    return fail(fmu, call, "%s", text);
+}
+
+/* forward what the slave logged (pythonfmu's log queue) through the host's logger */
+static fmi2Status drain_log(Instance *fmu, const char *call)
+{
+    if (!fmu->queue || py.ListSize(fmu->queue) <= 0)
+        return fmi2OK;
+    PyObject *drain = py.GetAttrString(fmu->host, "drain");
+    PyObject *messages = drain ? py.Call(drain, fmu->queue, NULL) : NULL;
+    if (drain)
+        py.DecRef(drain);
+    if (!messages)
+        return python_failure(fmu, call);
+    for (Py_ssize_t i = 0, n = py.ListSize(messages); i < n; ++i) {
+        PyObject *entry = py.ListItem(messages, i);
+        long status = py.AsLong(py.TupleItem(entry, 0));
+        const char *text = py.AsUTF8(py.TupleItem(entry, 1));
+        emit(fmu, status >= fmi2OK && status <= fmi2Fatal ? (fmi2Status)status : fmi2Error, text ? text : "");
+    }
+    py.DecRef(messages);
+    return fmi2OK;
+}
+
+/* the variable name of a value reference, for messages */
+static void variable_name(Instance *fmu, fmi2ValueReference vr, char *name, size_t size)
+{
+    const char *text = NULL;
+    name[0] = '\0';
+    if (!fmu->names || vr >= fmu->n_vars)
+        return;
+    PyGILState_STATE gil = py.GILEnsure();
+    text = py.AsUTF8(py.TupleItem(fmu->names, vr));
+    snprintf(name, size, " (%s)", text ? text : "?");
+    if (!text)
+        py.ErrClear();
+    py.GILRelease(gil);
+}
+
+/* every vr names a variable of `type`, settable now when `setting`; *python: some need Python */
+static int check_references(Instance *fmu, const char *call, const fmi2ValueReference vr[], size_t nvr,
+                            const void *values, int type, int setting, int *python)
+{
+    char name[256];
+    if (nvr > 0 && (!vr || !values)) {
+        fail(fmu, call, "%zu value references but a NULL array", nvr);
+        return 0;
+    }
+    *python = type != REAL || !fmu->has_reals;
+    for (size_t i = 0; i < nvr; ++i) {
+        unsigned flags = vr[i] < fmu->n_vars ? fmu->table[vr[i]] : 0;
+        if ((flags & TYPE_MASK) != (unsigned)type) {
+            variable_name(fmu, vr[i], name, sizeof name);
+            fail(fmu, call, "value reference %u%s is not a%s %s variable of this FMU", vr[i], name,
+                 type == INTEGER ? "n" : "", TYPE_NAMES[type]);
+            return 0;
+        }
+        if (setting) {
+            int during = fmu->state == STEP_COMPLETE;
+            if (!(flags & (during ? SET_DURING_STEPS : SET_BEFORE_STEPS))) {
+                variable_name(fmu, vr[i], name, sizeof name);
+                fail(fmu, call, "value reference %u%s cannot be set in state %s (%s)", vr[i], name,
+                     STATE_NAMES[fmu->state], during ? "only inputs and tunable parameters can" : "only parameters and inputs can");
+                return 0;
+            }
+        } else if (flags & READ_BY_PYTHON) {
+            *python = 1;
+        }
+    }
+    return 1;
+}
+
+/* values of `type` through fmi2_host.get_values / set_values (the slave's pythonfmu methods) */
+static fmi2Status exchange(Instance *fmu, const char *call, const char *function, int type,
+                           const fmi2ValueReference vr[], size_t nvr, void *values, size_t value_size)
+{
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil = py.GILEnsure();
+    PyObject *method = py.GetAttrString(fmu->host, function);
+    PyObject *kind = py.FromLong(type);
+    PyObject *references = py.MemoryView((char *)vr, (Py_ssize_t)(nvr * sizeof *vr), PyBUF_READ);
+    PyObject *view = py.MemoryView(values, (Py_ssize_t)(nvr * value_size), strcmp(function, "get_values") ? PyBUF_READ : PyBUF_WRITE);
+    PyObject *result = method && kind && references && view ? py.Call(method, fmu->slave, kind, references, view, NULL) : NULL;
+    if (!result)
+        status = python_failure(fmu, call);
+    for (PyObject **object = (PyObject *[]){method, kind, references, view, result}, **end = object + 5; object < end; ++object)
+        if (*object)
+            py.DecRef(*object);
+    if (status == fmi2OK)
+        status = drain_log(fmu, call);
+    py.GILRelease(gil);
+    return status;
+}
+
+/* a method of the slave with up to three arguments (new references, consumed); fmi2OK or fmi2Error */
+static fmi2Status call_slave(Instance *fmu, const char *call, const char *method, PyObject *a, PyObject *b, PyObject *c)
+{
+    PyObject *function = py.GetAttrString(fmu->slave, method);
+    PyObject *result = function ? py.Call(function, a, b, c, NULL) : NULL;
+    fmi2Status status = result ? fmi2OK : python_failure(fmu, call);
+    for (PyObject **object = (PyObject *[]){function, result, a, b, c}, **end = object + 5; object < end; ++object)
+        if (*object)
+            py.DecRef(*object);
+    if (status == fmi2OK)
+        status = drain_log(fmu, call);
+    return status;
+}
+
+static void release_slave(Instance *fmu)
+{
+    if (fmu->has_reals)
+        py.ReleaseBuffer(&fmu->reals);
+    fmu->has_reals = 0;
+    for (PyObject **object = (PyObject *[]){fmu->slave, fmu->do_step, fmu->queue, fmu->names, fmu->strings}, **end = object + 5; object < end; ++object)
+        if (*object)
+            py.DecRef(*object);
+    fmu->slave = fmu->do_step = fmu->queue = fmu->names = fmu->strings = NULL;
+    free(fmu->table);
+    fmu->table = NULL;
+    fmu->n_vars = 0;
+}
+
+/* a new slave from fmi2_host.instantiate -> (slave, table, real buffer or None, log queue, names) */
+static int create_slave(Instance *fmu, const char *call)
+{
+    PyObject *instantiate = py.GetAttrString(fmu->host, "instantiate");
+    PyObject *arguments[5] = {py.FromString(fmu->module), py.FromString(fmu->slave_class),
+                              py.FromString(fmu->name), py.FromString(fmu->resources), py.FromLong(fmu->visible)};
+    PyObject *made = instantiate ? py.Call(instantiate, arguments[0], arguments[1], arguments[2], arguments[3], arguments[4], NULL) : NULL;
+    for (int i = 0; i < 5; ++i)
+        if (arguments[i])
+            py.DecRef(arguments[i]);
+    if (instantiate)
+        py.DecRef(instantiate);
+    if (!made) {
+        python_failure(fmu, call);
+        return 0;
+    }
+    PyObject *table = py.TupleItem(made, 1), *buffer = py.TupleItem(made, 2);
+    fmu->slave = py.TupleItem(made, 0);
+    fmu->queue = py.TupleItem(made, 3);
+    fmu->names = py.TupleItem(made, 4);
+    py.IncRef(fmu->slave);
+    py.IncRef(fmu->queue);
+    py.IncRef(fmu->names);
+    fmu->do_step = py.GetAttrString(fmu->slave, "do_step");
+    Py_ssize_t n = py.BytesSize(table);
+    fmu->table = malloc(n > 0 ? (size_t)n : 1);
+    int ok = fmu->table && fmu->do_step;
+    if (fmu->table) {
+        memcpy(fmu->table, py.BytesAsString(table), (size_t)n);
+        fmu->n_vars = (size_t)n;
+    }
+    if (ok && buffer != py.None) {
+        ok = py.GetBuffer(buffer, &fmu->reals, PyBUF_WRITABLE | PyBUF_ND) == 0;
+        fmu->has_reals = ok;
+    }
+    py.DecRef(made);
+    if (!ok) {
+        python_failure(fmu, call);
+        release_slave(fmu);
+    }
+    return ok;
+}
+
+/* ------------------------------------------------------------------ finding Python */
+static int resolve_python(const Instance *fmu, char *why, size_t size)
+{
+    void *library = RTLD_DEFAULT;
+    if (python_resolved)
+        return 1;
+    if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
+        const char *path = getenv("FSR_FMU_LIBPYTHON");
+        path = path && *path ? path : fmu->libpython;
+        library = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+        if (!library) {
+            snprintf(why, size, "cannot load libpython %s (%s); $FSR_FMU_LIBPYTHON can name another", path, dlerror());
+            return 0;
+        }
+    }
+    for (size_t i = 0; i < sizeof PY_SYMBOLS / sizeof *PY_SYMBOLS; ++i) {
+        void *address = dlsym(library, PY_SYMBOLS[i].name);
+        if (!address) {
+            snprintf(why, size, "the Python of this process has no %s", PY_SYMBOLS[i].name);
+            return 0;
+        }
+        if (strcmp(PY_SYMBOLS[i].name, "_Py_NoneStruct") == 0)
+            py.None = address;
+        else
+            memcpy((char *)&py + PY_SYMBOLS[i].offset, &address, sizeof address);
+    }
+    python_resolved = 1;
+    return 1;
+}
+
+/* Python resolved, of the version the FMU was built for, and running; *started: by this call */
+static int start_python(const Instance *fmu, int *started, char *why, size_t size)
+{
+    pthread_mutex_lock(&python_lock);
+    int ok = resolve_python(fmu, why, size);
+    if (ok) {
+        const char *version = py.GetVersion();
+        size_t n = strlen(fmu->python_version);
+        ok = strncmp(version, fmu->python_version, n) == 0 && version[n] == '.';
+        if (!ok)
+            snprintf(why, size, "this FMU was built for Python %s, the Python of this process is %.12s",
+                     fmu->python_version, version);
+    }
+    *started = ok && !py.IsInitialized();
+    if (*started) {
+        py.InitializeEx(0); /* no signal handlers: they belong to the host */
+        py.SaveThread();     /* the GIL is taken per call from now on */
+    }
+    pthread_mutex_unlock(&python_lock);
+    return ok;
+}
+
+/* the FMU's folder on sys.path, fmi2_host imported and prepared (GIL held) */
+static int load_host(Instance *fmu, int started, const char *call)
+{
+    PyObject *sys = py.ImportModule("sys");
+    PyObject *path = sys ? py.GetAttrString(sys, "path") : NULL;
+    PyObject *folder = py.FromString(fmu->resources);
+    int ok = path && folder && (py.Contains(path, folder) == 1 || py.ListAppend(path, folder) == 0);
+    for (PyObject **object = (PyObject *[]){sys, path, folder}, **end = object + 3; object < end; ++object)
+        if (*object)
+            py.DecRef(*object);
+    fmu->host = ok ? py.ImportModule(fmu->host_module) : NULL;
+    if (fmu->host) {
+        PyObject *prepare = py.GetAttrString(fmu->host, "prepare");
+        PyObject *site = py.FromString(fmu->site), *flag = py.FromLong(started);
+        PyObject *result = prepare && site && flag ? py.Call(prepare, site, flag, NULL) : NULL;
+        ok = result != NULL;
+        for (PyObject **object = (PyObject *[]){prepare, site, flag, result}, **end = object + 4; object < end; ++object)
+            if (*object)
+                py.DecRef(*object);
+    }
+    if (!fmu->host || !ok) {
+        python_failure(fmu, call);
+        return 0;
+    }
+    return 1;
+}
+
+/* ------------------------------------------------------------------ the FMU's configuration */
+static char *copy(const char *text)
+{
+    return text ? strdup(text) : NULL;
+}
+
+/* the resources folder of a file URI (file:///a/b, file:/a/b, file://localhost/a/b) or a path */
+static char *resources_folder(const char *location)
+{
+    const char *path = location;
+    if (strncmp(path, "file://localhost/", 17) == 0)
+        path += 16;
+    else if (strncmp(path, "file://", 7) == 0)
+        path += 7;
+    else if (strncmp(path, "file:", 5) == 0)
+        path += 5;
+    char *folder = malloc(strlen(path) + 1), *out = folder;
+    if (!folder)
+        return NULL;
+    for (; *path; ++path) {
+        unsigned code;
+        if (*path == '%' && sscanf(path + 1, "%2x", &code) == 1) {
+            *out++ = (char)code;
+            path += 2;
+        } else {
+            *out++ = *path;
+        }
+    }
+    while (out > folder + 1 && out[-1] == '/')
+        --out;
+    *out = '\0';
+    return folder;
+}
+
+/* read resources/fsr_fmi2.txt (key=value lines written by fsr_cosim.fmi_binary) */
+static int read_configuration(Instance *fmu, char *why, size_t size)
+{
+    char file[4096], line[4096];
+    snprintf(file, sizeof file, "%s/%s", fmu->resources, CONFIG_FILE);
+    FILE *stream = fopen(file, "r");
+    if (!stream) {
+        snprintf(why, size, "cannot read %s", file);
+        return 0;
+    }
+    struct { const char *key; char **field; } keys[] = {
+        {"guid", &fmu->guid}, {"module", &fmu->module}, {"class", &fmu->slave_class},
+        {"host", &fmu->host_module}, {"libpython", &fmu->libpython},
+        {"python_version", &fmu->python_version}, {"site", &fmu->site}};
+    while (fgets(line, sizeof line, stream)) {
+        line[strcspn(line, "\r\n")] = '\0';
+        char *equals = strchr(line, '=');
+        if (!equals)
+            continue;
+        *equals = '\0';
+        for (size_t i = 0; i < sizeof keys / sizeof *keys; ++i)
+            if (strcmp(line, keys[i].key) == 0 && !*keys[i].field)
+                *keys[i].field = copy(equals + 1);
+    }
+    fclose(stream);
+    for (size_t i = 0; i < sizeof keys / sizeof *keys; ++i)
+        if (!*keys[i].field) {
+            snprintf(why, size, "%s has no %s", file, keys[i].key);
+            return 0;
+        }
+    return 1;
+}
+
+static void free_instance(Instance *fmu)
+{
+    char **fields[] = {&fmu->name, &fmu->resources, &fmu->guid, &fmu->module, &fmu->slave_class,
+                       &fmu->host_module, &fmu->libpython, &fmu->python_version, &fmu->site};
+    for (size_t i = 0; i < sizeof fields / sizeof *fields; ++i)
+        free(*fields[i]);
+    free(fmu);
+}
+
+/* ------------------------------------------------------------------ fmi2 functions */
+EXPORT const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+EXPORT const char *fmi2GetVersion(void) { return fmi2Version; }
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                     fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                                     fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    char why[MESSAGE_SIZE] = "";
+    int started = 0;
+    if (!instanceName || !functions)
+        return NULL;
+    Instance *fmu = calloc(1, sizeof *fmu);
+    if (!fmu)
+        return NULL;
+    fmu->name = copy(instanceName);
+    fmu->logger = functions->logger;
+    fmu->environment = functions->componentEnvironment;
+    fmu->logging_on = loggingOn;
+    fmu->visible = visible;
+    fmu->state = INSTANTIATED;
+    if (!fmu->name)
+        snprintf(why, sizeof why, "out of memory");
+    else if (fmuType != fmi2CoSimulation)
+        snprintf(why, sizeof why, "this FMU is for co-simulation only, not model exchange");
+    else if (!fmuResourceLocation || !(fmu->resources = resources_folder(fmuResourceLocation)))
+        snprintf(why, sizeof why, "no resource location");
+    else if (read_configuration(fmu, why, sizeof why) && (!fmuGUID || strcmp(fmuGUID, fmu->guid) != 0))
+        snprintf(why, sizeof why, "GUID %s is not this FMU's %s", fmuGUID ? fmuGUID : "(NULL)", fmu->guid);
+    if (!why[0] && start_python(fmu, &started, why, sizeof why)) {
+        PyGILState_STATE gil = py.GILEnsure();
+        int ok = load_host(fmu, started, "fmi2Instantiate") && create_slave(fmu, "fmi2Instantiate")
+                 && drain_log(fmu, "fmi2Instantiate") == fmi2OK;
+        if (!ok) {
+            release_slave(fmu);
+            if (fmu->host)
+                py.DecRef(fmu->host);
+        }
+        py.GILRelease(gil);
+        if (ok)
+            return fmu;
+        free_instance(fmu); /* the reason is logged */
+        return NULL;
+    }
+    if (fmu->name)
+        log_message(fmu, fmi2Error, "fmi2Instantiate: %s", why);
+    free_instance(fmu);
+    return NULL;
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c)
+{
+    Instance *fmu = c;
+    if (!fmu)
+        return;
+    PyGILState_STATE gil = py.GILEnsure();
+    release_slave(fmu);
+    py.DecRef(fmu->host);
+    py.GILRelease(gil);
+    free_instance(fmu);
+}
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories, const fmi2String categories[])
+{
+    Instance *fmu = c;
+    (void)nCategories;
+    (void)categories;
+    if (!fmu || !allowed(fmu, "fmi2SetDebugLogging", ANY_LIVE))
+        return fmi2Error;
+    fmu->logging_on = loggingOn;
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                                      fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    Instance *fmu = c;
+    if (!fmu || !allowed(fmu, "fmi2SetupExperiment", IN(INSTANTIATED)))
+        return fmi2Error;
+    if (!isfinite(startTime))
+        return fail(fmu, "fmi2SetupExperiment", "start time %g s is not finite", startTime);
+    if (stopTimeDefined && !(stopTime >= startTime))
+        return fail(fmu, "fmi2SetupExperiment", "stop time %g s is before the start time %g s", stopTime, startTime);
+    fmu->time = startTime;
+    PyGILState_STATE gil = py.GILEnsure();
+    fmi2Status status = call_slave(fmu, "fmi2SetupExperiment", "setup_experiment", py.FromDouble(startTime),
+                                   stopTimeDefined ? py.FromDouble(stopTime) : (py.IncRef(py.None), py.None),
+                                   toleranceDefined ? py.FromDouble(tolerance) : (py.IncRef(py.None), py.None));
+    py.GILRelease(gil);
+    return status;
+}
+
+/* a transition through a slave method without arguments: from state `from` to `to` */
+static fmi2Status transition(Instance *fmu, const char *call, const char *method, unsigned from, State to)
+{
+    if (!fmu || !allowed(fmu, call, from))
+        return fmi2Error;
+    PyGILState_STATE gil = py.GILEnsure();
+    fmi2Status status = call_slave(fmu, call, method, NULL, NULL, NULL);
+    py.GILRelease(gil);
+    if (status == fmi2OK)
+        fmu->state = to;
+    return status;
+}
+
+EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    return transition(c, "fmi2EnterInitializationMode", "enter_initialization_mode", IN(INSTANTIATED), INITIALIZATION_MODE);
+}
+
+EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    return transition(c, "fmi2ExitInitializationMode", "exit_initialization_mode", IN(INITIALIZATION_MODE), STEP_COMPLETE);
+}
+
+EXPORT fmi2Status fmi2Terminate(fmi2Component c)
+{
+    return transition(c, "fmi2Terminate", "terminate", IN(STEP_COMPLETE) | IN(STEP_FAILED) | IN(ERROR), TERMINATED);
+}
+
+EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    Instance *fmu = c;
+    if (!fmu || !allowed(fmu, "fmi2Reset", ANY_LIVE))
+        return fmi2Error;
+    PyGILState_STATE gil = py.GILEnsure();
+    release_slave(fmu);
+    int ok = create_slave(fmu, "fmi2Reset") && drain_log(fmu, "fmi2Reset") == fmi2OK;
+    py.GILRelease(gil);
+    fmu->time = 0.0;
+    fmu->state = ok ? INSTANTIATED : FATAL;
+    return ok ? fmi2OK : fmi2Fatal;
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    Instance *fmu = c;
+    int python;
+    if (!fmu || !allowed(fmu, "fmi2GetReal", READABLE) || !check_references(fmu, "fmi2GetReal", vr, nvr, value, REAL, 0, &python))
+        return fmi2Error;
+    if (python)
+        return exchange(fmu, "fmi2GetReal", "get_values", REAL, vr, nvr, value, sizeof *value);
+    const double *reals = fmu->reals.buf;
+    for (size_t i = 0; i < nvr; ++i)
+        value[i] = reals[vr[i]];
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    Instance *fmu = c;
+    int python;
+    if (!fmu || !allowed(fmu, "fmi2SetReal", WRITABLE) || !check_references(fmu, "fmi2SetReal", vr, nvr, value, REAL, 1, &python))
+        return fmi2Error;
+    if (python)
+        return exchange(fmu, "fmi2SetReal", "set_values", REAL, vr, nvr, (void *)value, sizeof *value);
+    double *reals = fmu->reals.buf;
+    for (size_t i = 0; i < nvr; ++i)
+        reals[vr[i]] = value[i];
+    return fmi2OK;
+}
+
+/* Integer and Boolean (both int) through the slave's pythonfmu methods */
+static fmi2Status get_ints(Instance *fmu, const char *call, int type, const fmi2ValueReference vr[], size_t nvr, int value[])
+{
+    int python;
+    if (!fmu || !allowed(fmu, call, READABLE) || !check_references(fmu, call, vr, nvr, value, type, 0, &python))
+        return fmi2Error;
+    return nvr ? exchange(fmu, call, "get_values", type, vr, nvr, value, sizeof *value) : fmi2OK;
+}
+
+static fmi2Status set_ints(Instance *fmu, const char *call, int type, const fmi2ValueReference vr[], size_t nvr, const int value[])
+{
+    int python;
+    if (!fmu || !allowed(fmu, call, WRITABLE) || !check_references(fmu, call, vr, nvr, value, type, 1, &python))
+        return fmi2Error;
+    return nvr ? exchange(fmu, call, "set_values", type, vr, nvr, (void *)value, sizeof *value) : fmi2OK;
+}
+
+EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    return get_ints(c, "fmi2GetInteger", INTEGER, vr, nvr, value);
+}
+
+EXPORT fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
+{
+    return set_ints(c, "fmi2SetInteger", INTEGER, vr, nvr, value);
+}
+
+EXPORT fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    return get_ints(c, "fmi2GetBoolean", BOOLEAN, vr, nvr, value);
+}
+
+EXPORT fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
+{
+    return set_ints(c, "fmi2SetBoolean", BOOLEAN, vr, nvr, value);
+}
+
+EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{
+    Instance *fmu = c;
+    int python;
+    if (!fmu || !allowed(fmu, "fmi2GetString", READABLE) || !check_references(fmu, "fmi2GetString", vr, nvr, value, STRING, 0, &python))
+        return fmi2Error;
+    if (!nvr)
+        return fmi2OK;
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil = py.GILEnsure();
+    PyObject *method = py.GetAttrString(fmu->host, "get_strings");
+    PyObject *references = py.MemoryView((char *)vr, (Py_ssize_t)(nvr * sizeof *vr), PyBUF_READ);
+    PyObject *joined = method && references ? py.Call(method, fmu->slave, references, NULL) : NULL;
+    if (joined) { /* NUL-separated; kept until the next fmi2GetString, as FMI requires */
+        if (fmu->strings)
+            py.DecRef(fmu->strings);
+        fmu->strings = joined;
+        const char *text = py.BytesAsString(joined);
+        for (size_t i = 0; i < nvr; ++i, text += strlen(text) + 1)
+            value[i] = text;
+        status = drain_log(fmu, "fmi2GetString");
+    } else {
+        status = python_failure(fmu, "fmi2GetString");
+    }
+    for (PyObject **object = (PyObject *[]){method, references}, **end = object + 2; object < end; ++object)
+        if (*object)
+            py.DecRef(*object);
+    py.GILRelease(gil);
+    return status;
+}
+
+EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+{
+    Instance *fmu = c;
+    int python;
+    if (!fmu || !allowed(fmu, "fmi2SetString", WRITABLE) || !check_references(fmu, "fmi2SetString", vr, nvr, value, STRING, 1, &python))
+        return fmi2Error;
+    if (!nvr)
+        return fmi2OK;
+    PyGILState_STATE gil = py.GILEnsure();
+    PyObject *method = py.GetAttrString(fmu->host, "set_strings");
+    PyObject *references = py.MemoryView((char *)vr, (Py_ssize_t)(nvr * sizeof *vr), PyBUF_READ);
+    PyObject *texts = py.ListNew((Py_ssize_t)nvr);
+    for (size_t i = 0; texts && i < nvr; ++i)
+        py.ListSetItem(texts, (Py_ssize_t)i, py.FromString(value[i] ? value[i] : ""));
+    PyObject *result = method && references && texts ? py.Call(method, fmu->slave, references, texts, NULL) : NULL;
+    fmi2Status status = result ? drain_log(fmu, "fmi2SetString") : python_failure(fmu, "fmi2SetString");
+    for (PyObject **object = (PyObject *[]){method, references, texts, result}, **end = object + 4; object < end; ++object)
+        if (*object)
+            py.DecRef(*object);
+    py.GILRelease(gil);
+    return status;
+}
+
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                             fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    Instance *fmu = c;
+    const double t = currentCommunicationPoint, h = communicationStepSize;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!fmu || !allowed(fmu, "fmi2DoStep", IN(STEP_COMPLETE)))
+        return fmi2Error;
+    if (!(isfinite(h) && h > 0.0))
+        return fail(fmu, "fmi2DoStep", "step size %g s at t = %.17g s: must be finite and > 0", h, t);
+    /* hosts keep time as t0 + k h, as a running sum or in integer ns: they agree to rounding */
+    double slack = TIME_TOLERANCE * h + 8.0 * DBL_EPSILON * fmax(fabs(t), fabs(fmu->time));
+    if (!(fabs(t - fmu->time) <= slack))
+        return fail(fmu, "fmi2DoStep", "communication point %.17g s is not the FMU's time %.17g s", t, fmu->time);
+    PyGILState_STATE gil = py.GILEnsure();
+    PyObject *start = py.FromDouble(t), *step = py.FromDouble(h);
+    PyObject *result = start && step ? py.Call(fmu->do_step, start, step, NULL) : NULL;
+    int done = result ? py.IsTrue(result) : -1;
+    fmi2Status status = done < 0 ? python_failure(fmu, "fmi2DoStep") : fmi2OK;
+    for (PyObject **object = (PyObject *[]){start, step, result}, **end = object + 3; object < end; ++object)
+        if (*object)
+            py.DecRef(*object);
+    if (status == fmi2OK)
+        status = drain_log(fmu, "fmi2DoStep");
+    py.GILRelease(gil);
+    if (status != fmi2OK)
+        return status;
+    if (!done) { /* the slave said why in its log */
+        fmu->state = STEP_FAILED;
+        return fmi2Discard;
+    }
+    fmu->time = t + h;
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    Instance *fmu = c;
+    return fmu ? fail(fmu, "fmi2CancelStep", "not allowed in state %s (steps are never asynchronous)", STATE_NAMES[fmu->state]) : fmi2Error;
+}
+
+#define STATUS_STATES (IN(STEP_COMPLETE) | IN(STEP_FAILED) | IN(TERMINATED))
+
+static fmi2Status no_status(Instance *fmu, const char *call)
+{
+    log_message(fmu, fmi2Discard, "%s: no such status (steps are never asynchronous)", call);
+    return fmi2Discard;
+}
+
+EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    Instance *fmu = c;
+    (void)s;
+    (void)value;
+    if (!fmu || !allowed(fmu, "fmi2GetStatus", STATUS_STATES))
+        return fmi2Error;
+    return no_status(fmu, "fmi2GetStatus");
+}
+
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    Instance *fmu = c;
+    if (!fmu || !allowed(fmu, "fmi2GetRealStatus", STATUS_STATES))
+        return fmi2Error;
+    if (s != fmi2LastSuccessfulTime || !value)
+        return no_status(fmu, "fmi2GetRealStatus");
+    *value = fmu->time;
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    Instance *fmu = c;
+    (void)s;
+    (void)value;
+    if (!fmu || !allowed(fmu, "fmi2GetIntegerStatus", STATUS_STATES))
+        return fmi2Error;
+    return no_status(fmu, "fmi2GetIntegerStatus");
+}
+
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    Instance *fmu = c;
+    if (!fmu || !allowed(fmu, "fmi2GetBooleanStatus", STATUS_STATES))
+        return fmi2Error;
+    if (s != fmi2Terminated || !value)
+        return no_status(fmu, "fmi2GetBooleanStatus");
+    *value = fmi2False; /* the slave never asks to end the simulation */
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    Instance *fmu = c;
+    (void)s;
+    (void)value;
+    if (!fmu || !allowed(fmu, "fmi2GetStringStatus", STATUS_STATES))
+        return fmi2Error;
+    return no_status(fmu, "fmi2GetStringStatus");
+}
+
+/* capabilities the model description declares false */
+static fmi2Status unsupported(fmi2Component c, const char *call, const char *capability)
+{
+    Instance *fmu = c;
+    return fmu ? fail(fmu, call, "not supported (%s is false in the model description)", capability) : fmi2Error;
+}
+
+EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    (void)FMUstate;
+    return unsupported(c, "fmi2GetFMUstate", "canGetAndSetFMUstate");
+}
+
+EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
+{
+    (void)FMUstate;
+    return unsupported(c, "fmi2SetFMUstate", "canGetAndSetFMUstate");
+}
+
+EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    (void)FMUstate;
+    return unsupported(c, "fmi2FreeFMUstate", "canGetAndSetFMUstate");
+}
+
+EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
+{
+    (void)FMUstate;
+    (void)size;
+    return unsupported(c, "fmi2SerializedFMUstateSize", "canSerializeFMUstate");
+}
+
+EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
+{
+    (void)FMUstate;
+    (void)serializedState;
+    (void)size;
+    return unsupported(c, "fmi2SerializeFMUstate", "canSerializeFMUstate");
+}
+
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate *FMUstate)
+{
+    (void)serializedState;
+    (void)size;
+    (void)FMUstate;
+    return unsupported(c, "fmi2DeSerializeFMUstate", "canSerializeFMUstate");
+}
+
+EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                               const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                               const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
+    return unsupported(c, "fmi2GetDirectionalDerivative", "providesDirectionalDerivative");
+}
+
+EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                              const fmi2Integer order[], const fmi2Real value[])
+{
+    (void)vr, (void)nvr, (void)order, (void)value;
+    return unsupported(c, "fmi2SetRealInputDerivatives", "canInterpolateInputs");
+}
+
+EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                               const fmi2Integer order[], fmi2Real value[])
+{
+    (void)vr, (void)nvr, (void)order, (void)value;
+    return unsupported(c, "fmi2GetRealOutputDerivatives", "maxOutputDerivativeOrder > 0");
+}

@@ -1,0 +1,139 @@
+"""The project's own FMI 2.0 binary in every FMU that pythonfmu built.
+
+`compile_binary(fmus/binary)` compiles fmus/binary/fsr_fmi2.c with the machine's C compiler
+(`cc`, or $CC) against the FMI 2.0 headers that FMPy ships; `install(fmu, binary)` then
+rewrites a built .fmu in place:
+
+* isolation: the shared package already carries the digest of its sources (`fsr_<digest>`,
+  staged by fsr_cosim.build); the packed `pythonfmu` and the FMU script are renamed here with a
+  digest of all the FMU's sources (`pythonfmu` -> `pythonfmu_3f9a0c1b2d4e`, `fsr_plant` ->
+  `fsr_plant_3f9a0c1b2d4e`) and the imports of every packed .py file rewritten to match, so
+  that FMUs in one process, two builds of the same FMU from different sources included, never
+  share a module;
+* with a binary: binaries/linux64/<modelIdentifier>.so is replaced by it, and the FMU gets
+  its Python half (fmus/binary/fmi2_host.py, renamed the same way) and resources/fsr_fmi2.txt,
+  which records the GUID, the module and class of the slave, and the Python of this build:
+  the libpython to open where the host has no Python (sysconfig's LIBDIR/LDLIBRARY,
+  overridden at run time by $FSR_FMU_LIBPYTHON), its version, and the site-packages to put
+  first on sys.path when the binary starts the interpreter itself.
+
+Without a binary (no C compiler) the FMU keeps pythonfmu's (renamed modules all the same).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+SOURCE = "fsr_fmi2.c"
+HOST = "fmi2_host.py"
+CONFIGURATION = "resources/fsr_fmi2.txt"
+DIGEST_LENGTH = 12
+RENAMED_PACKAGES = ("pythonfmu",)  # packed by pythonfmu's builder under its own name
+
+
+class BinaryBuildError(RuntimeError):
+    """The C compiler is missing or failed; the message is one line saying which and why."""
+
+
+def compile_binary(source_dir: Path) -> bytes:
+    """The shared library compiled from source_dir/fsr_fmi2.c (bytes)."""
+    import fmpy
+
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not compiler:
+        raise BinaryBuildError("no C compiler (cc or gcc, or $CC)")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    with tempfile.TemporaryDirectory(prefix="fsr_fmi2_") as folder:
+        target = Path(folder) / "fsr_fmi2.so"
+        command = [compiler, "-O2", "-Wall", "-fPIC", "-shared", "-fvisibility=hidden", "-Wl,-z,nodelete",
+                   "-I", str(headers), "-o", str(target), str(source_dir / SOURCE), "-ldl", "-lpthread", "-lm"]
+        try:
+            result = subprocess.run(command, capture_output=True, text=True, check=False)
+        except OSError as error:
+            raise BinaryBuildError(f"the C compiler {compiler} could not be run: {error}") from error
+        if result.returncode != 0:
+            raise BinaryBuildError(f"{' '.join(command)} failed: {' '.join(result.stderr.split())}")
+        return target.read_bytes()
+
+
+def sources_digest(entries: dict[str, bytes], source_dir: Path) -> str:
+    """Digest of the FMU's Python and C sources and of the binary's sources."""
+    digest = hashlib.sha256()
+    texts = sorted((name, data) for name, data in entries.items()
+                   if name.startswith("resources/") and name.endswith((".py", ".c", ".h")))
+    texts += [(name, (source_dir / name).read_bytes()) for name in (SOURCE, HOST)]
+    for name, data in texts:
+        digest.update(name.encode() + b"\0" + data + b"\0")
+    return digest.hexdigest()[:DIGEST_LENGTH]
+
+
+def renamed_imports(text: str, names: dict[str, str]) -> str:
+    """`text` with every `import X...` / `from X... import` of a name in `names` renamed."""
+    pattern = re.compile(r"^(\s*(?:from|import)\s+)(" + "|".join(map(re.escape, names)) + r")(?=[\s.,;]|$)",
+                         re.MULTILINE)
+    return pattern.sub(lambda match: match.group(1) + names[match.group(2)], text)
+
+
+def install(fmu: Path, binary: bytes | None, source_dir: Path) -> None:
+    """Rewrite the built `fmu` in place: unique module names, and the binary when given."""
+    with zipfile.ZipFile(fmu) as archive:
+        entries = {info.filename: archive.read(info) for info in archive.infolist() if not info.is_dir()}
+    description = ElementTree.fromstring(entries["modelDescription.xml"])
+    identifier = description.find("CoSimulation").get("modelIdentifier")
+    script = entries["resources/slavemodule.txt"].decode().strip()
+    digest = sources_digest(entries, source_dir)
+    names = {old: f"{old}_{digest}" for old in (*RENAMED_PACKAGES, script)}
+    rewritten: dict[str, bytes] = {}
+    for name, data in entries.items():
+        parts = name.split("/")
+        if parts[0] == "resources" and len(parts) > 2 and parts[1] in names:
+            parts[1] = names[parts[1]]
+        elif name == f"resources/{script}.py":
+            parts[1] = f"{names[script]}.py"
+        if name.endswith(".py") and parts[0] == "resources":
+            data = renamed_imports(data.decode(), names).encode()
+        rewritten["/".join(parts)] = data
+    rewritten["resources/slavemodule.txt"] = names[script].encode()
+    if binary is not None:
+        host = f"fsr_fmi2_host_{digest}"
+        rewritten[f"binaries/linux64/{identifier}.so"] = binary
+        rewritten[f"resources/{host}.py"] = (source_dir / HOST).read_bytes()
+        rewritten[CONFIGURATION] = configuration(description, names[script], host).encode()
+    partial = fmu.with_name(f".{fmu.name}.{os.getpid()}")
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
+        for name, data in rewritten.items():
+            archive.writestr(name, data)
+    partial.replace(fmu)
+
+
+def configuration(description: ElementTree.Element, module: str, host: str) -> str:
+    """resources/fsr_fmi2.txt: key=value lines read by fsr_fmi2.c."""
+    values = {
+        "guid": description.get("guid"),
+        "module": module,
+        "class": description.get("modelName"),
+        "host": host,
+        "libpython": str(Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")),
+        "python_version": f"{sys.version_info.major}.{sys.version_info.minor}",
+        "site": sysconfig.get_paths()["purelib"],
+    }
+    return "".join(f"{key}={value}\n" for key, value in values.items())
+
+
+def binary_or_warning(source_dir: Path, warn) -> bytes | None:
+    """compile_binary's library, or None after one line to `warn` saying why and what follows."""
+    try:
+        return compile_binary(source_dir)
+    except BinaryBuildError as error:
+        warn(f"the FMUs' FMI binary was not built ({error}); they carry pythonfmu's, which needs "
+             "libpython loaded by the host and does not check the FMI call sequence")
+        return None
