@@ -1,6 +1,6 @@
 """The LQR FMU through FMPy: the FMU gives the numpy controller's moments for the same inputs,
-samples and holds, computes rho only when it is read, and reports bad parameters at
-exitInitializationMode and refuses every step."""
+samples and holds, computes rho only when it is read, and fails exitInitializationMode on a
+bad parameter and refuses every step."""
 import importlib.util
 from pathlib import Path
 
@@ -131,9 +131,11 @@ def test_rho_computed_only_when_read(monkeypatch):
                                          ("EI1", 0.0)])
 def test_bad_parameter_rejected(fmu, fmu_messages, name, value):
     lqr = fmu({name: value})
-    lqr.fmu.exitInitializationMode()  # logs the problem as an error
+    with pytest.raises(FMICallException) as raised:
+        lqr.fmu.exitInitializationMode()
+    assert raised.value.status == 3  # fmi2Error, see fsr.fmi_support
     with pytest.raises(FMICallException) as raised:
         lqr.fmu.doStep(0.0, T)
-    assert raised.value.status == 2  # fmi2Discard, see fsr.fmi_support
+    assert raised.value.status == 3
     log = fmu_messages()
-    assert f"{name} = " in log and "not initialised at t = 0 s" in log and "Traceback" not in log
+    assert f"{name} = " in log and "fmi2DoStep: not allowed in state error" in log and "Traceback" not in log

@@ -3,6 +3,7 @@ exactly the FMUs it names (the ones just built), each archive accepted by `maste
 broken FMU script ends the build with one line on stderr and exit code 2."""
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from fmpy.validation import validate_fmu
+import pythonfmu
 from lxml import etree
 
 import master
@@ -110,11 +112,16 @@ def test_without_a_c_compiler_the_build_warns_and_packs_no_kernel(tmp_path, monk
     monkeypatch.setenv("CC", str(tmp_path / "no-compiler"))
     done = master_command("build", "--repo", str(repo), "--out", str(tmp_path / "out"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
-    assert done.stderr.startswith("master build: warning: the plant's compiled kernel was not built (")
-    assert "no-compiler" in done.stderr and "numpy" in done.stderr
+    kernel, binary = done.stderr.splitlines()  # one line each, nothing else
+    assert kernel.startswith("master build: warning: the plant's compiled kernel was not built (")
+    assert "no-compiler" in kernel and "numpy" in kernel
+    assert binary.startswith("master build: warning: the FMUs' FMI binary was not built (")
+    assert "no-compiler" in binary and "pythonfmu's" in binary
+    pythonfmu_binary = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
     with zipfile.ZipFile(tmp_path / "out" / "fmus" / "plant.fmu") as fmu:
         assert not [name for name in fmu.namelist() if name.endswith(".so") and "/native/" in name]
+        assert "resources/fsr_fmi2.txt" not in fmu.namelist()
+        assert fmu.read("binaries/linux64/Plant.so") == pythonfmu_binary.read_bytes()
     assert validate_fmu(str(tmp_path / "out" / "fmus" / "plant.fmu")) == []
 
 
@@ -124,10 +131,13 @@ def test_each_fmu_imports_the_shared_package_under_the_name_of_its_sources(built
     assert package.startswith("fsr_") and len(package) == len("fsr_") + 12
     for name in fmu_sources(REPO / "fmus"):
         with zipfile.ZipFile(built / "fmus" / f"{name}.fmu") as fmu:
-            script = fmu.read(f"resources/fsr_{name}.py").decode()
+            module = fmu.read("resources/slavemodule.txt").decode()  # fsr_cosim.fmi_binary names it
+            assert re.fullmatch(rf"fsr_{name}_[0-9a-f]{{12}}", module), module
+            script = fmu.read(f"resources/{module}.py").decode()
             assert f"from {package}." in script and not SHARED_IMPORT.search(script), name
+            host = f"fsr_fmi2_host_{module.rsplit('_', 1)[1]}.py"
             assert {n.split("/")[1] for n in fmu.namelist() if n.startswith("resources/fsr")} == \
-                {package, f"fsr_{name}.py"}, name
+                {package, f"{module}.py", host, "fsr_fmi2.txt"}, name
     changed = shutil.copytree(REPO / "fmus" / "fsr", tmp_path / "fsr", ignore=shutil.ignore_patterns("__pycache__"))
     (changed / "filters.py").write_text((changed / "filters.py").read_text() + "\n# another build\n")
     assert package_name(changed) != package

@@ -8,7 +8,7 @@ from fmpy.validation import validate_fmu
 from fsr import native
 from fsr.plant import DEFAULT_H_MAX, PlantModel
 from fsr.robot import XI1, XI2, Robot, paper_initial_state
-from tests.support.slaves import initialised
+from tests.support.slaves import Loaded, initialised
 
 T = 1e-3
 F_HELD = np.r_[20.0, -10.0, 5.0, 2.0, -1.0, 0.5, np.linspace(-0.2, 0.2, 10)]
@@ -72,10 +72,17 @@ def test_a_blow_up_is_an_error_naming_the_time_and_never_nan(built_fmus, tmp_pat
     assert "t = 0.001 s" in fmu_messages()
 
 
-def test_a_bad_parameter_is_reported_at_initialisation_and_refuses_every_step(built_fmus, tmp_path, fmu_messages):
-    with initialised(built_fmus["plant"], tmp_path, start_values={"EI1": -1.0}) as plant:
-        assert "EI1" in fmu_messages()
+def test_a_bad_parameter_fails_initialisation_and_refuses_every_step(built_fmus, tmp_path, fmu_messages):
+    plant = Loaded(built_fmus["plant"], {"EI1": -1.0}, unzip_dir=tmp_path / "plant")
+    try:
+        with pytest.raises(FMICallException) as failure:
+            plant.fmu.exitInitializationMode()
+        assert failure.value.status == 3  # fmi2Error
+        assert "fmi2ExitInitializationMode: ModelParameterError: robot parameter EI1 = -1.0" in fmu_messages()
         with pytest.raises(FMICallException) as failure:
             plant.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=T)
-        assert failure.value.status == 2
-    assert "not initialised at t = 0 s" in fmu_messages()
+        assert failure.value.status == 3
+        assert "fmi2DoStep: not allowed in state error" in fmu_messages()
+    finally:
+        plant.fmu.terminate()
+        plant.fmu.freeInstance()

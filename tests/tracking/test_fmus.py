@@ -97,7 +97,7 @@ def test_tracker_matches_numpy_and_holds(built_fmus, settings):
     rng = np.random.default_rng(3)
     robot = Robot()
     law = TrackingLaw(robot, TrackerSettings(**settings))
-    tracker = Loaded(built_fmus["tracker"], settings)
+    tracker = Loaded(built_fmus["tracker"], settings, start_time=1.0)
     tracker.fmu.exitInitializationMode()
     assert np.all(tracker.get("F", 6) == 0.0)  # nothing is commanded before the first sample
     for k in range(4):
@@ -133,19 +133,20 @@ def test_tracker_matches_numpy_and_holds(built_fmus, settings):
     ("target", dict(noise_std=-1.0), "noise_std"),
 ])
 def test_bad_parameter_is_an_error_with_a_message(built_fmus, fmu_messages, fmu, parameters, message):
-    """The problem is logged as an error at exitInitializationMode; every doStep then
-    returns fmi2Discard (pythonfmu has no fmi2Error for a Python FMU, see fsr.fmi_support)."""
+    """exitInitializationMode returns fmi2Error with the problem; every doStep is then refused."""
     loaded = Loaded(built_fmus[fmu], parameters)
-    loaded.fmu.exitInitializationMode()
+    with pytest.raises(FMICallException) as raised:
+        loaded.fmu.exitInitializationMode()
+    assert raised.value.status == 3
     with pytest.raises(FMICallException) as raised:
         loaded.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=T)
-    assert raised.value.status == 2
+    assert raised.value.status == 3
     log = fmu_messages()
-    assert message in log and "not initialised at t = 0 s" in log and "Traceback" not in log
+    assert message in log and "fmi2DoStep: not allowed in state error" in log and "Traceback" not in log
 
 
 def test_non_finite_command_is_an_error_naming_the_time(built_fmus, fmu_messages):
-    tracker = Loaded(built_fmus["tracker"])
+    tracker = Loaded(built_fmus["tracker"], start_time=0.125)
     tracker.fmu.exitInitializationMode()
     inputs = tracker_inputs(np.random.default_rng(0), Robot())
     inputs["yt"] = [math.nan, 0.0, 0.0]
