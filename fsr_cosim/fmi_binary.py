@@ -14,8 +14,9 @@ rewrites a built .fmu in place:
   its Python half (fmus/binary/fmi2_host.py, renamed the same way) and resources/fsr_fmi2.txt,
   which records the GUID, the module and class of the slave, and the Python of this build:
   the libpython to open where the host has no Python (sysconfig's LIBDIR/LDLIBRARY,
-  overridden at run time by $FSR_FMU_LIBPYTHON), its version, and the site-packages to put
-  first on sys.path when the binary starts the interpreter itself.
+  overridden at run time by $FSR_FMU_LIBPYTHON), its version, its home (sys.base_prefix: the
+  standard library, unless $PYTHONHOME says otherwise) and the site-packages to put first on
+  sys.path when the binary starts the interpreter itself.
 
 Without a binary (no C compiler) the FMU keeps pythonfmu's (renamed modules all the same).
 """
@@ -124,6 +125,7 @@ def configuration(description: ElementTree.Element, module: str, host: str) -> s
         "host": host,
         "libpython": str(Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")),
         "python_version": f"{sys.version_info.major}.{sys.version_info.minor}",
+        "python_home": sys.base_prefix,
         "site": sysconfig.get_paths()["purelib"],
     }
     return "".join(f"{key}={value}\n" for key, value in values.items())

@@ -27,6 +27,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/types.h>
+#include <wchar.h>
 
 #include "fmi2Functions.h"
 
@@ -91,6 +92,9 @@ static struct {
     int (*GetBuffer)(PyObject *, Py_buffer *, int);
     void (*ReleaseBuffer)(Py_buffer *);
     int (*IsTrue)(PyObject *);
+    PyObject *(*Str)(PyObject *);
+    void (*SetPythonHome)(const wchar_t *);
+    wchar_t *(*DecodeLocale)(const char *, size_t *);
     PyObject *None;
 } py;
 
@@ -111,7 +115,9 @@ static const struct { const char *name; size_t offset; } PY_SYMBOLS[] = {
     SYMBOL(MemoryView, "PyMemoryView_FromMemory"), SYMBOL(ErrFetch, "PyErr_Fetch"),
     SYMBOL(ErrNormalize, "PyErr_NormalizeException"), SYMBOL(ErrClear, "PyErr_Clear"),
     SYMBOL(GetBuffer, "PyObject_GetBuffer"), SYMBOL(ReleaseBuffer, "PyBuffer_Release"),
-    SYMBOL(IsTrue, "PyObject_IsTrue"), SYMBOL(None, "_Py_NoneStruct"),
+    SYMBOL(IsTrue, "PyObject_IsTrue"), SYMBOL(Str, "PyObject_Str"),
+    SYMBOL(SetPythonHome, "Py_SetPythonHome"), SYMBOL(DecodeLocale, "Py_DecodeLocale"),
+    SYMBOL(None, "_Py_NoneStruct"),
 #undef SYMBOL
 };
 
@@ -135,7 +141,7 @@ static const char *const TYPE_NAMES[] = {"", "Real", "Integer", "Boolean", "Stri
 typedef struct {
     char *name;
     char *resources; /* the folder */
-    char *guid, *module, *slave_class, *host_module, *libpython, *python_version, *site;
+    char *guid, *module, *slave_class, *host_module, *libpython, *python_version, *python_home, *site;
     fmi2CallbackLogger logger;
     fmi2ComponentEnvironment environment;
     int logging_on, visible;
@@ -209,6 +215,8 @@ static void describe_exception(Instance *fmu, char *text, size_t size)
     describe = fmu->host ? py.GetAttrString(fmu->host, "describe") : NULL;
     if (describe && value)
         line = py.Call(describe, value, traceback ? traceback : py.None, NULL);
+    else if (value) /* fmi2_host itself could not be imported */
+        line = py.Str(value);
     const char *utf8 = line ? py.AsUTF8(line) : NULL;
     snprintf(text, size, "%s", utf8 ? utf8 : "a Python exception that could not be described");
     py.ErrClear();
@@ -431,6 +439,9 @@ static int start_python(const Instance *fmu, int *started, char *why, size_t siz
     }
     *started = ok && !py.IsInitialized();
     if (*started) {
+        const char *home = getenv("PYTHONHOME");
+        if (!home || !*home) /* the standard library of the recorded libpython, wherever the host is */
+            py.SetPythonHome(py.DecodeLocale(fmu->python_home, NULL));
         py.InitializeEx(0); /* no signal handlers: they belong to the host */
         py.SaveThread();     /* the GIL is taken per call from now on */
     }
@@ -512,7 +523,7 @@ static int read_configuration(Instance *fmu, char *why, size_t size)
     struct { const char *key; char **field; } keys[] = {
         {"guid", &fmu->guid}, {"module", &fmu->module}, {"class", &fmu->slave_class},
         {"host", &fmu->host_module}, {"libpython", &fmu->libpython},
-        {"python_version", &fmu->python_version}, {"site", &fmu->site}};
+        {"python_version", &fmu->python_version}, {"python_home", &fmu->python_home}, {"site", &fmu->site}};
     while (fgets(line, sizeof line, stream)) {
         line[strcspn(line, "\r\n")] = '\0';
         char *equals = strchr(line, '=');
@@ -535,7 +546,7 @@ static int read_configuration(Instance *fmu, char *why, size_t size)
 static void free_instance(Instance *fmu)
 {
     char **fields[] = {&fmu->name, &fmu->resources, &fmu->guid, &fmu->module, &fmu->slave_class,
-                       &fmu->host_module, &fmu->libpython, &fmu->python_version, &fmu->site};
+                       &fmu->host_module, &fmu->libpython, &fmu->python_version, &fmu->python_home, &fmu->site};
     for (size_t i = 0; i < sizeof fields / sizeof *fields; ++i)
         free(*fields[i]);
     free(fmu);

@@ -1,0 +1,243 @@
+/* A plain C host for FMI 2.0 co-simulation binaries, driven by a script of calls on its command
+ * line; it links nothing but libc and libdl (no Python), and dlopens the binary as it is.
+ *
+ * usage: fmi2_host BINARY RESOURCE_URI GUID CALL...
+ *
+ * Each CALL prints one line "CALL -> STATUS" (OK, Warning, Discard, Error, Fatal, Pending; or
+ * "instance"/"null" for instantiate); what the FMU logs goes to stderr. Lists are
+ * comma-separated; VRS value references, VALUES numbers (nan and inf allowed) or strings.
+ *   instantiate                 a new instance (co-simulation, logging on), the current one
+ *   use:I                       the I-th instance instantiated (0-based) becomes current
+ *   setup:T0  enter  exit  terminate  reset  free  cancel  debug:0|1
+ *   step:T:H                    fmi2DoStep(T, H)
+ *   run:N:T0:H:VRS              N steps from t_k = T0 + k H to t_k+1 (as FMPy steps), each
+ *                               followed by a line "row t v..." of the Reals VRS (%.17g);
+ *                               stops at the first status not OK
+ *   getreal:VRS  setreal:VRS:VALUES  getinteger:VRS  setinteger:VRS:VALUES
+ *   getboolean:VRS  setboolean:VRS:VALUES  getstring:VRS  setstring:VRS:VALUES
+ *   status  realstatus  integerstatus  booleanstatus  stringstatus
+ *   getstate  setstate  freestate  serializedsize  serialize  deserialize
+ *   directional  inputderivatives  outputderivatives
+ * Values read are printed on a line "values v...". The exit code is 0 unless the binary or
+ * one of its functions cannot be loaded (2) or the script is wrong (3).
+ */
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#define MAX_VALUES 4096
+#define MAX_INSTANCES 256
+
+static void *binary;
+static void *symbol(const char *name)
+{
+    void *address = dlsym(binary, name);
+    if (!address) {
+        fprintf(stderr, "fmi2_host: %s: %s\n", name, dlerror());
+        exit(2);
+    }
+    return address;
+}
+#define F(name) ((name##TYPE *)symbol(#name))
+
+static void logger(fmi2ComponentEnvironment environment, fmi2String instance, fmi2Status status,
+                   fmi2String category, fmi2String message, ...)
+{
+    (void)environment;
+    char text[8192];
+    va_list arguments;
+    va_start(arguments, message);
+    vsnprintf(text, sizeof text, message, arguments);
+    va_end(arguments);
+    fprintf(stderr, "[%s] %d %s: %s\n", instance, status, category, text);
+}
+
+static const char *const STATUS[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending"};
+
+static size_t split(char *text, char **items)
+{
+    size_t n = 0;
+    for (char *item = strtok(text, ","); item && n < MAX_VALUES; item = strtok(NULL, ","))
+        items[n++] = item;
+    return n;
+}
+
+static size_t references(char *text, fmi2ValueReference *vr)
+{
+    static char *items[MAX_VALUES];
+    size_t n = text ? split(text, items) : 0;
+    for (size_t i = 0; i < n; ++i)
+        vr[i] = (fmi2ValueReference)strtoul(items[i], NULL, 10);
+    return n;
+}
+
+int main(int argc, char **argv)
+{
+    static fmi2ValueReference vr[MAX_VALUES];
+    static fmi2Real reals[MAX_VALUES];
+    static fmi2Integer ints[MAX_VALUES];
+    static fmi2String strings[MAX_VALUES];
+    static char *items[MAX_VALUES];
+    fmi2Component instances[MAX_INSTANCES];
+    size_t n_instances = 0;
+    fmi2Component c = NULL;
+    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    fmi2FMUstate state = NULL;
+    fmi2Byte bytes[16];
+    if (argc < 4) {
+        fprintf(stderr, "usage: fmi2_host BINARY RESOURCE_URI GUID CALL...\n");
+        return 3;
+    }
+    binary = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    if (!binary) {
+        fprintf(stderr, "fmi2_host: %s\n", dlerror());
+        return 2;
+    }
+    for (int a = 4; a < argc; ++a) {
+        char call[4096];
+        snprintf(call, sizeof call, "%s", argv[a]);
+        char *name = strtok(call, ":"), *first = strtok(NULL, ":"), *second = strtok(NULL, ":");
+        char *third = strtok(NULL, ":"), *fourth = strtok(NULL, ":");
+        int status = -1;
+        size_t n;
+        if (!strcmp(name, "instantiate")) {
+            char instance[32];
+            snprintf(instance, sizeof instance, "i%zu", n_instances);
+            c = F(fmi2Instantiate)(instance, fmi2CoSimulation, argv[3], argv[2], &callbacks, fmi2False, fmi2True);
+            if (n_instances < MAX_INSTANCES)
+                instances[n_instances++] = c;
+            printf("%s -> %s\n", argv[a], c ? "instance" : "null");
+            continue;
+        } else if (!strcmp(name, "use")) {
+            size_t i = strtoul(first, NULL, 10);
+            c = i < n_instances ? instances[i] : NULL;
+            printf("%s -> %s\n", argv[a], c ? "instance" : "null");
+            continue;
+        } else if (!strcmp(name, "free")) {
+            F(fmi2FreeInstance)(c);
+            for (size_t i = 0; i < n_instances; ++i)
+                if (instances[i] == c)
+                    instances[i] = NULL;
+            c = NULL;
+            printf("%s -> done\n", argv[a]);
+            continue;
+        } else if (!strcmp(name, "setup")) {
+            status = F(fmi2SetupExperiment)(c, fmi2False, 0.0, first ? strtod(first, NULL) : 0.0, fmi2False, 0.0);
+        } else if (!strcmp(name, "enter")) {
+            status = F(fmi2EnterInitializationMode)(c);
+        } else if (!strcmp(name, "exit")) {
+            status = F(fmi2ExitInitializationMode)(c);
+        } else if (!strcmp(name, "terminate")) {
+            status = F(fmi2Terminate)(c);
+        } else if (!strcmp(name, "reset")) {
+            status = F(fmi2Reset)(c);
+        } else if (!strcmp(name, "cancel")) {
+            status = F(fmi2CancelStep)(c);
+        } else if (!strcmp(name, "debug")) {
+            status = F(fmi2SetDebugLogging)(c, first && atoi(first), 0, NULL);
+        } else if (!strcmp(name, "step")) {
+            status = F(fmi2DoStep)(c, strtod(first, NULL), strtod(second, NULL), fmi2True);
+        } else if (!strcmp(name, "run")) {
+            long steps = strtol(first, NULL, 10);
+            double t0 = strtod(second, NULL), h = strtod(third, NULL);
+            n = references(fourth, vr);
+            status = fmi2OK;
+            for (long k = 0; k < steps && status == fmi2OK; ++k) {
+                double t = t0 + k * h, next = t0 + (k + 1) * h;
+                status = F(fmi2DoStep)(c, t, next - t, fmi2True);
+                if (status == fmi2OK)
+                    status = F(fmi2GetReal)(c, vr, n, reals);
+                if (status == fmi2OK) {
+                    printf("row %.17g", next);
+                    for (size_t i = 0; i < n; ++i)
+                        printf(" %.17g", reals[i]);
+                    printf("\n");
+                }
+            }
+        } else if (!strcmp(name, "getreal") || !strcmp(name, "getinteger") || !strcmp(name, "getboolean")
+                   || !strcmp(name, "getstring")) {
+            n = references(first, vr);
+            if (name[3] == 'r')
+                status = F(fmi2GetReal)(c, vr, n, reals);
+            else if (name[3] == 'i')
+                status = F(fmi2GetInteger)(c, vr, n, ints);
+            else if (name[3] == 'b')
+                status = F(fmi2GetBoolean)(c, vr, n, ints);
+            else
+                status = F(fmi2GetString)(c, vr, n, strings);
+            if (status <= fmi2Warning) {
+                printf("values");
+                for (size_t i = 0; i < n; ++i)
+                    name[3] == 'r' ? printf(" %.17g", reals[i]) : name[3] == 's' ? printf(" %s", strings[i]) : printf(" %d", ints[i]);
+                printf("\n");
+            }
+        } else if (!strcmp(name, "setreal") || !strcmp(name, "setinteger") || !strcmp(name, "setboolean")
+                   || !strcmp(name, "setstring")) {
+            n = references(first, vr);
+            size_t m = second ? split(second, items) : 0;
+            if (m != n) {
+                fprintf(stderr, "fmi2_host: %s: %zu references, %zu values\n", argv[a], n, m);
+                return 3;
+            }
+            for (size_t i = 0; i < n; ++i) {
+                reals[i] = strtod(items[i], NULL);
+                ints[i] = atoi(items[i]);
+                strings[i] = items[i];
+            }
+            if (name[3] == 'r')
+                status = F(fmi2SetReal)(c, vr, n, reals);
+            else if (name[3] == 'i')
+                status = F(fmi2SetInteger)(c, vr, n, ints);
+            else if (name[3] == 'b')
+                status = F(fmi2SetBoolean)(c, vr, n, ints);
+            else
+                status = F(fmi2SetString)(c, vr, n, strings);
+        } else if (!strcmp(name, "status")) {
+            fmi2Status value;
+            status = F(fmi2GetStatus)(c, fmi2DoStepStatus, &value);
+        } else if (!strcmp(name, "realstatus")) {
+            status = F(fmi2GetRealStatus)(c, fmi2LastSuccessfulTime, reals);
+        } else if (!strcmp(name, "integerstatus")) {
+            status = F(fmi2GetIntegerStatus)(c, fmi2DoStepStatus, ints);
+        } else if (!strcmp(name, "booleanstatus")) {
+            status = F(fmi2GetBooleanStatus)(c, fmi2Terminated, ints);
+        } else if (!strcmp(name, "stringstatus")) {
+            status = F(fmi2GetStringStatus)(c, fmi2PendingStatus, strings);
+        } else if (!strcmp(name, "getstate")) {
+            status = F(fmi2GetFMUstate)(c, &state);
+        } else if (!strcmp(name, "setstate")) {
+            status = F(fmi2SetFMUstate)(c, state);
+        } else if (!strcmp(name, "freestate")) {
+            status = F(fmi2FreeFMUstate)(c, &state);
+        } else if (!strcmp(name, "serializedsize")) {
+            size_t size;
+            status = F(fmi2SerializedFMUstateSize)(c, state, &size);
+        } else if (!strcmp(name, "serialize")) {
+            status = F(fmi2SerializeFMUstate)(c, state, bytes, sizeof bytes);
+        } else if (!strcmp(name, "deserialize")) {
+            status = F(fmi2DeSerializeFMUstate)(c, bytes, sizeof bytes, &state);
+        } else if (!strcmp(name, "directional")) {
+            fmi2ValueReference known = 0, unknown = 0;
+            fmi2Real dv = 1.0, out;
+            status = F(fmi2GetDirectionalDerivative)(c, &unknown, 1, &known, 1, &dv, &out);
+        } else if (!strcmp(name, "inputderivatives")) {
+            fmi2Integer order = 1;
+            fmi2Real value = 0.0;
+            status = F(fmi2SetRealInputDerivatives)(c, vr, 1, &order, &value);
+        } else if (!strcmp(name, "outputderivatives")) {
+            fmi2Integer order = 1;
+            fmi2Real value;
+            status = F(fmi2GetRealOutputDerivatives)(c, vr, 1, &order, &value);
+        } else {
+            fprintf(stderr, "fmi2_host: unknown call %s\n", argv[a]);
+            return 3;
+        }
+        printf("%s -> %s\n", argv[a], status >= 0 && status <= 5 ? STATUS[status] : "?");
+        fflush(stdout);
+    }
+    return 0;
+}
