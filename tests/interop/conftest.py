@@ -58,10 +58,11 @@ class Extracted:
     def refs(self, *names: str) -> str:
         return ",".join(str(self.vr[name]) for name in names)
 
-    def run(self, host: Path, *calls: str, environment: dict | None = None, timeout: float = 300) -> HostRun:
-        done = subprocess.run([str(host), str(self.binary), (self.folder / "resources").as_uri(), self.md.guid,
-                               *calls], capture_output=True, text=True, timeout=timeout,
-                              env=environment or PLAIN_ENVIRONMENT)
+    def run(self, host: Path, *calls: str, guid: str | None = None, resources: str | None = None) -> HostRun:
+        """The C host's run of `calls` on this FMU (its GUID and resources unless given)."""
+        done = subprocess.run([str(host), str(self.binary), resources or (self.folder / "resources").as_uri(),
+                               guid or self.md.guid, *calls], capture_output=True, text=True, timeout=300,
+                              env=PLAIN_ENVIRONMENT)
         statuses, rows, values = [], [], []
         for line in done.stdout.splitlines():
             if line.startswith("row "):
