@@ -1,0 +1,99 @@
+"""The packed scenarios in OSP's libcosim (libcosimpy) and in ecos (ecospy), against
+`master run --algorithm jacobi` (both tools step every FMU on the values of the last exchange):
+bursting.ssp (0.1 s at 2 ms) and docking_case2.ssp (3 ms at 1 ms), plant q equal to 1e-12.
+
+What the tools need that the packed SSPs do not carry is passed by hand: the step (neither
+tool reads the master's own step annotation; no OSP annotation is written), and for ecos every
+.ssv parameter (ecos's init applies one named ParameterSet; ours are named per component)."""
+import csv
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+from lxml import etree
+
+from master.build import repository_root
+from master.pack import pack_scenario
+
+pytest.importorskip("libcosimpy", reason="libcosimpy is a test extra (pip install -e '.[test]')")
+if importlib.util.find_spec("ecospy") is None:  # not imported here: it needs libtbb loaded first
+    pytest.skip("ecospy is a test extra (pip install -e '.[test]')", allow_module_level=True)
+
+HERE = Path(__file__).resolve().parent
+SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
+Q = [f"plant.q[{i}]" for i in range(1, 17)]
+SCENARIOS = {"bursting": (0.002, 50), "docking_case2": (0.001, 3)}  # T (s), steps
+ENVIRONMENT = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+
+
+@pytest.fixture(scope="module")
+def packed(built_fmus, tmp_path_factory) -> Path:
+    """Every scenario packed as `master build` packs build/ssp, with this session's FMUs."""
+    out = tmp_path_factory.mktemp("packed")
+    fmus = next(iter(built_fmus.values())).parent
+    for name in SCENARIOS:
+        pack_scenario(repository_root() / "ssp" / name, fmus, out / f"{name}.ssp")
+    return out
+
+
+def last_json(command: list[str]) -> dict:
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600, env=ENVIRONMENT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def master_jacobi(archive: Path, stop: float, out: Path) -> dict[int, dict[str, float]]:
+    """{time (ns): row} of `master run --algorithm jacobi` to `stop` s."""
+    done = subprocess.run([sys.executable, "-m", "master", "run", str(archive), "--algorithm", "jacobi", "--stop",
+                           str(stop), "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=600,
+                          env=ENVIRONMENT)
+    assert done.returncode == 0, done.stderr
+    with open(out / "results.csv", newline="") as stream:
+        return {round(float(row["time"]) * 1e9): {k: float(v) for k, v in row.items()} for row in csv.DictReader(stream)}
+
+
+def ssv_parameters(archive: Path) -> dict[str, str]:
+    """{instance.parameter: value} of every .ssv file the archive binds (by its component)."""
+    found = {}
+    with zipfile.ZipFile(archive) as ssp:
+        ssd = etree.fromstring(ssp.read("SystemStructure.ssd"))
+        for component in ssd.iter("{*}Component"):
+            for binding in component.iter("{*}ParameterBinding"):
+                if binding.get("source"):
+                    for parameter in etree.fromstring(ssp.read(binding.get("source"))).iter(f"{SSV}Parameter"):
+                        value = next(iter(parameter))
+                        found[f"{component.get('name')}.{parameter.get('name')}"] = value.get("value")
+    return found
+
+
+def assert_equal_q(ours: dict[int, dict[str, float]], times_s: list[float], theirs: dict, tool: str):
+    assert times_s
+    for sample, t in enumerate(times_s):
+        row = ours[round(t * 1e9)]
+        for name in Q:
+            assert theirs[name][sample] == pytest.approx(row[name], rel=1e-12, abs=1e-15), (tool, t, name)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_libcosim_and_ecos_agree_with_master_jacobi(scenario, packed, tmp_path):
+    step, steps = SCENARIOS[scenario]
+    archive = packed / f"{scenario}.ssp"
+    ours = master_jacobi(archive, steps * step, tmp_path / "master")
+    parameters = ssv_parameters(archive)
+    assert parameters  # the scenario sets some: they must reach the FMUs in both tools
+    integers = [name for name, value in parameters.items() if value.lstrip("-").isdigit()]
+    libcosim = last_json([sys.executable, str(repository_root() / "tests" / "master" / "libcosim_run.py"),
+                          str(archive), str(steps), "--step-ns", str(round(step * 1e9)), *integers, *Q])
+    assert libcosim["completed"]
+    for name in integers:  # libcosim applies the .ssv files itself
+        assert libcosim[name][0] == int(parameters[name]), name
+    assert_equal_q(ours, [t / 1e9 for t in libcosim["times_ns"]], libcosim, "libcosim")
+    ecos = last_json([sys.executable, str(HERE / "ecos_run.py"), str(archive), str(steps), str(step),
+                      *[f"--set={name}={value}" for name, value in parameters.items()], *Q])
+    assert len(ecos["times"]) == steps
+    assert_equal_q(ours, ecos["times"], ecos, "ecos")
