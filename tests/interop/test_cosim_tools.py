@@ -97,3 +97,12 @@ def test_libcosim_and_ecos_agree_with_master_jacobi(scenario, packed, tmp_path):
                       *[f"--set={name}={value}" for name, value in parameters.items()], *Q])
     assert len(ecos["times"]) == steps
     assert_equal_q(ours, ecos["times"], ecos, "ecos")
+
+
+def test_ecos_runs_of_the_four_fmus_never_end_in_a_signal(packed):
+    """With pythonfmu's binary about one such run in seven aborted at exit."""
+    archive = packed / "docking_case2.ssp"
+    settings = [f"--set={name}={value}" for name, value in ssv_parameters(archive).items()]
+    for _ in range(7):
+        ecos = last_json([sys.executable, str(HERE / "ecos_run.py"), str(archive), "1", "0.001", *settings, Q[0]])
+        assert ecos["times"] == [0.001]
