@@ -49,6 +49,8 @@ def instantiate(module_name: str, class_name: str, instance_name: str, resources
         raise TypeError(f"{class_name}.fmi_real_buffer must be a writable C-contiguous float64 array")
     for vr, variable in slave.vars.items():
         kind = next((TYPES[c.__name__] for c in type(variable).__mro__ if c.__name__ in TYPES), 0)
+        if kind == STRING:
+            raise TypeError(f"{class_name}.{variable.name}: String variables are not supported by this FMU's binary")
         causality, variability = variable.causality.name, variable.variability.name
         flags = kind
         if causality in ("parameter", "input") and variability != "constant":
@@ -74,15 +76,6 @@ def set_values(slave, kind: int, references: memoryview, values: memoryview) -> 
     convert = CONVERT[kind]
     getattr(slave, f"set_{METHODS[kind]}")(references.cast("I").tolist(),
                                             [convert(v) for v in values.cast(FORMATS[kind])])
-
-
-def get_strings(slave, references: memoryview) -> bytes:
-    """The slave's strings of `references`, UTF-8, each ended by a NUL."""
-    return b"".join(s.encode() + b"\0" for s in slave.get_string(references.cast("I").tolist()))
-
-
-def set_strings(slave, references: memoryview, values: list) -> None:
-    slave.set_string(references.cast("I").tolist(), values)
 
 
 def drain(queue: list) -> list:

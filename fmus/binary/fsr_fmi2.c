@@ -79,8 +79,6 @@ static struct {
     Py_ssize_t (*ListSize)(PyObject *);
     PyObject *(*ListItem)(PyObject *, Py_ssize_t);
     int (*ListAppend)(PyObject *, PyObject *);
-    PyObject *(*ListNew)(Py_ssize_t);
-    int (*ListSetItem)(PyObject *, Py_ssize_t, PyObject *);
     int (*Contains)(PyObject *, PyObject *);
     PyObject *(*TupleItem)(PyObject *, Py_ssize_t);
     char *(*BytesAsString)(PyObject *);
@@ -109,7 +107,6 @@ static const struct { const char *name; size_t offset; } PY_SYMBOLS[] = {
     SYMBOL(AsLong, "PyLong_AsLong"), SYMBOL(FromString, "PyUnicode_FromString"),
     SYMBOL(AsUTF8, "PyUnicode_AsUTF8"), SYMBOL(ListSize, "PyList_Size"),
     SYMBOL(ListItem, "PyList_GetItem"), SYMBOL(ListAppend, "PyList_Append"),
-    SYMBOL(ListNew, "PyList_New"), SYMBOL(ListSetItem, "PyList_SetItem"),
     SYMBOL(Contains, "PySequence_Contains"), SYMBOL(TupleItem, "PyTuple_GetItem"),
     SYMBOL(BytesAsString, "PyBytes_AsString"), SYMBOL(BytesSize, "PyBytes_Size"),
     SYMBOL(MemoryView, "PyMemoryView_FromMemory"), SYMBOL(ErrFetch, "PyErr_Fetch"),
@@ -147,7 +144,7 @@ typedef struct {
     int logging_on, visible;
     State state;
     double time;
-    PyObject *host, *slave, *do_step, *queue, *names, *strings;
+    PyObject *host, *slave, *do_step, *queue, *names;
     Py_buffer reals;
     int has_reals;
     unsigned char *table;
@@ -342,10 +339,10 @@ static void release_slave(Instance *fmu)
     if (fmu->has_reals)
         py.ReleaseBuffer(&fmu->reals);
     fmu->has_reals = 0;
-    for (PyObject **object = (PyObject *[]){fmu->slave, fmu->do_step, fmu->queue, fmu->names, fmu->strings}, **end = object + 5; object < end; ++object)
+    for (PyObject **object = (PyObject *[]){fmu->slave, fmu->do_step, fmu->queue, fmu->names}, **end = object + 4; object < end; ++object)
         if (*object)
             py.DecRef(*object);
-    fmu->slave = fmu->do_step = fmu->queue = fmu->names = fmu->strings = NULL;
+    fmu->slave = fmu->do_step = fmu->queue = fmu->names = NULL;
     free(fmu->table);
     fmu->table = NULL;
     fmu->n_vars = 0;
@@ -751,35 +748,14 @@ EXPORT fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[],
     return set_ints(c, "fmi2SetBoolean", BOOLEAN, vr, nvr, value);
 }
 
+/* String variables are refused at instantiation (fmi2_host.instantiate): only the checks remain */
 EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
     Instance *fmu = c;
     int python;
     if (!fmu || !allowed(fmu, "fmi2GetString", READABLE) || !check_references(fmu, "fmi2GetString", vr, nvr, value, STRING, 0, &python))
         return fmi2Error;
-    if (!nvr)
-        return fmi2OK;
-    fmi2Status status = fmi2OK;
-    PyGILState_STATE gil = py.GILEnsure();
-    PyObject *method = py.GetAttrString(fmu->host, "get_strings");
-    PyObject *references = py.MemoryView((char *)vr, (Py_ssize_t)(nvr * sizeof *vr), PyBUF_READ);
-    PyObject *joined = method && references ? py.Call(method, fmu->slave, references, NULL) : NULL;
-    if (joined) { /* NUL-separated; kept until the next fmi2GetString, as FMI requires */
-        if (fmu->strings)
-            py.DecRef(fmu->strings);
-        fmu->strings = joined;
-        const char *text = py.BytesAsString(joined);
-        for (size_t i = 0; i < nvr; ++i, text += strlen(text) + 1)
-            value[i] = text;
-        status = drain_log(fmu, "fmi2GetString");
-    } else {
-        status = python_failure(fmu, "fmi2GetString");
-    }
-    for (PyObject **object = (PyObject *[]){method, references}, **end = object + 2; object < end; ++object)
-        if (*object)
-            py.DecRef(*object);
-    py.GILRelease(gil);
-    return status;
+    return fmi2OK;
 }
 
 EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
@@ -788,21 +764,7 @@ EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], 
     int python;
     if (!fmu || !allowed(fmu, "fmi2SetString", WRITABLE) || !check_references(fmu, "fmi2SetString", vr, nvr, value, STRING, 1, &python))
         return fmi2Error;
-    if (!nvr)
-        return fmi2OK;
-    PyGILState_STATE gil = py.GILEnsure();
-    PyObject *method = py.GetAttrString(fmu->host, "set_strings");
-    PyObject *references = py.MemoryView((char *)vr, (Py_ssize_t)(nvr * sizeof *vr), PyBUF_READ);
-    PyObject *texts = py.ListNew((Py_ssize_t)nvr);
-    for (size_t i = 0; texts && i < nvr; ++i)
-        py.ListSetItem(texts, (Py_ssize_t)i, py.FromString(value[i] ? value[i] : ""));
-    PyObject *result = method && references && texts ? py.Call(method, fmu->slave, references, texts, NULL) : NULL;
-    fmi2Status status = result ? drain_log(fmu, "fmi2SetString") : python_failure(fmu, "fmi2SetString");
-    for (PyObject **object = (PyObject *[]){method, references, texts, result}, **end = object + 4; object < end; ++object)
-        if (*object)
-            py.DecRef(*object);
-    py.GILRelease(gil);
-    return status;
+    return fmi2OK;
 }
 
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,

@@ -9,6 +9,7 @@
  *   instantiate                 a new instance (co-simulation, logging on), the current one
  *   use:I                       the I-th instance instantiated (0-based) becomes current
  *   setup:T0  enter  exit  terminate  reset  free  cancel  debug:0|1
+ *   platform  version           fmi2GetTypesPlatform, fmi2GetVersion (print what they return)
  *   step:T:H                    fmi2DoStep(T, H)
  *   run:N:T0:H:VRS              N steps from t_k = T0 + k H to t_k+1 (as FMPy steps), each
  *                               followed by a line "row t v..." of the Reals VRS (%.17g);
@@ -111,6 +112,9 @@ int main(int argc, char **argv)
             if (n_instances < MAX_INSTANCES)
                 instances[n_instances++] = c;
             printf("%s -> %s\n", argv[a], c ? "instance" : "null");
+            continue;
+        } else if (!strcmp(name, "platform") || !strcmp(name, "version")) {
+            printf("%s -> %s\n", argv[a], name[0] == 'p' ? F(fmi2GetTypesPlatform)() : F(fmi2GetVersion)());
             continue;
         } else if (!strcmp(name, "use")) {
             size_t i = strtoul(first, NULL, 10);

@@ -26,6 +26,8 @@ WRITABLE = {"instantiated", "initializationMode", "stepComplete"}
 STATUS_STATES = {"stepComplete", "stepFailed", "terminated"}
 #: call -> (states where FMI 2.0 allows it, its status there); elsewhere fmi2Error
 CALLS = {
+    "platform": (LIVE, "default"),  # fmi2GetTypesPlatform and fmi2GetVersion: what they return
+    "version": (LIVE, "2.0"),
     "setup:0": ({"instantiated"}, "OK"),
     "enter": ({"instantiated"}, "OK"),
     "exit": ({"initializationMode"}, "OK"),
