@@ -27,7 +27,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from threadpoolctl import threadpool_limits
 
-from master.build import build_fmus, repository_root
+from fsr_cosim.build import build_fmus, repository_root
 
 T = 1e-3
 N_VALUES = 81

@@ -4,12 +4,13 @@
 (`cc`, or $CC) against the FMI 2.0 headers that FMPy ships; `install(fmu, binary)` then
 rewrites a built .fmu in place:
 
-* isolation: the shared package already carries the digest of its sources (`fsr_<digest>`,
-  staged by fsr_cosim.build); the packed `pythonfmu` and the FMU script are renamed here with a
-  digest of all the FMU's sources (`pythonfmu` -> `pythonfmu_3f9a0c1b2d4e`, `fsr_plant` ->
-  `fsr_plant_3f9a0c1b2d4e`) and the imports of every packed .py file rewritten to match, so
-  that FMUs in one process, two builds of the same FMU from different sources included, never
-  share a module;
+* isolation: every packed Python package (`fsr_<digest of its sources>` as fsr_cosim.build
+  stages it, and `pythonfmu`) and the FMU script are renamed with a digest of all the FMU's
+  sources (`fsr_<...>` -> `fsr_3f9a0c1b2d4e`, `pythonfmu` -> `pythonfmu_3f9a0c1b2d4e`,
+  `fsr_plant` -> `fsr_plant_3f9a0c1b2d4e`) and the imports of every packed .py file rewritten
+  to match, so that FMUs in one process, two builds of the same FMU from different sources
+  included, never share a module (a module shared by two FMUs would also outlive the folder it
+  was imported from when the host removes the first FMU's);
 * with a binary: binaries/linux64/<modelIdentifier>.so is replaced by it, and the FMU gets
   its Python half (fmus/binary/fmi2_host.py, renamed the same way) and resources/fsr_fmi2.txt,
   which records the GUID, the module and class of the slave, and the Python of this build:
@@ -38,7 +39,7 @@ SOURCE = "fsr_fmi2.c"
 HOST = "fmi2_host.py"
 CONFIGURATION = "resources/fsr_fmi2.txt"
 DIGEST_LENGTH = 12
-RENAMED_PACKAGES = ("pythonfmu",)  # packed by pythonfmu's builder under its own name
+STAGED_DIGEST = re.compile(r"_[0-9a-f]{12}$")  # the suffix fsr_cosim.build gives the staged package
 
 
 class BinaryBuildError(RuntimeError):
@@ -92,7 +93,9 @@ def install(fmu: Path, binary: bytes | None, source_dir: Path) -> None:
     identifier = description.find("CoSimulation").get("modelIdentifier")
     script = entries["resources/slavemodule.txt"].decode().strip()
     digest = sources_digest(entries, source_dir)
-    names = {old: f"{old}_{digest}" for old in (*RENAMED_PACKAGES, script)}
+    packages = {name.split("/")[1] for name in entries if name.startswith("resources/") and name.count("/") >= 2
+                and f"resources/{name.split('/')[1]}/__init__.py" in entries}
+    names = {old: f"{STAGED_DIGEST.sub('', old)}_{digest}" for old in (*sorted(packages), script)}
     rewritten: dict[str, bytes] = {}
     for name, data in entries.items():
         parts = name.split("/")

@@ -17,8 +17,7 @@ from pathlib import Path
 import pytest
 from lxml import etree
 
-from master.build import repository_root
-from master.pack import pack_scenario
+from fsr_cosim.build import repository_root
 
 pytest.importorskip("libcosimpy", reason="libcosimpy is a test extra (pip install -e '.[test]')")
 if importlib.util.find_spec("ecospy") is None:  # not imported here: it needs libtbb loaded first
@@ -29,16 +28,6 @@ SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
 Q = [f"plant.q[{i}]" for i in range(1, 17)]
 SCENARIOS = {"bursting": (0.002, 50), "docking_case2": (0.001, 3)}  # T (s), steps
 ENVIRONMENT = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-
-
-@pytest.fixture(scope="module")
-def packed(built_fmus, tmp_path_factory) -> Path:
-    """Every scenario packed as `master build` packs build/ssp, with this session's FMUs."""
-    out = tmp_path_factory.mktemp("packed")
-    fmus = next(iter(built_fmus.values())).parent
-    for name in SCENARIOS:
-        pack_scenario(repository_root() / "ssp" / name, fmus, out / f"{name}.ssp")
-    return out
 
 
 def last_json(command: list[str]) -> dict:
@@ -80,9 +69,9 @@ def assert_equal_q(ours: dict[int, dict[str, float]], times_s: list[float], thei
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
-def test_libcosim_and_ecos_agree_with_master_jacobi(scenario, packed, tmp_path):
+def test_libcosim_and_ecos_agree_with_master_jacobi(scenario, archives, tmp_path):
     step, steps = SCENARIOS[scenario]
-    archive = packed / f"{scenario}.ssp"
+    archive = archives[scenario]
     ours = master_jacobi(archive, steps * step, tmp_path / "master")
     parameters = ssv_parameters(archive)
     assert parameters  # the scenario sets some: they must reach the FMUs in both tools
@@ -99,9 +88,9 @@ def test_libcosim_and_ecos_agree_with_master_jacobi(scenario, packed, tmp_path):
     assert_equal_q(ours, ecos["times"], ecos, "ecos")
 
 
-def test_ecos_runs_of_the_four_fmus_never_end_in_a_signal(packed):
+def test_ecos_runs_of_the_four_fmus_never_end_in_a_signal(archives):
     """With pythonfmu's binary about one such run in seven aborted at exit."""
-    archive = packed / "docking_case2.ssp"
+    archive = archives["docking_case2"]
     settings = [f"--set={name}={value}" for name, value in ssv_parameters(archive).items()]
     for _ in range(7):
         ecos = last_json([sys.executable, str(HERE / "ecos_run.py"), str(archive), "1", "0.001", *settings, Q[0]])

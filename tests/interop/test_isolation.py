@@ -16,7 +16,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from master.build import build_fmus, repository_root
+from fsr_cosim.build import build_fmus, repository_root
 
 HERE = Path(__file__).resolve().parent
 SITE = sysconfig.get_paths()["purelib"]

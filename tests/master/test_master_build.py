@@ -48,9 +48,10 @@ def test_the_build_is_silent_when_it_succeeds(session_build):
 
 
 def repo_with(tmp_path: Path, fmu: str) -> Path:
-    """A repository of the shared package, one FMU source and no scenario, to build alone."""
+    """A repository of the shared package, the FMUs' binary, one FMU source and no scenario,
+    to build alone."""
     repo = tmp_path / "repo"
-    for folder in ("fsr", fmu):
+    for folder in ("fsr", "binary", fmu):
         shutil.copytree(REPO / "fmus" / folder, repo / "fmus" / folder,
                         ignore=shutil.ignore_patterns("__pycache__", "*.so", "scalar_generated.h"))
     (repo / "ssp").mkdir()
@@ -97,9 +98,9 @@ def test_a_broken_fmu_script_fails_the_build_with_one_line_and_code_2(tmp_path):
 
 
 def test_the_plant_fmu_carries_the_compiled_kernel_of_its_sources(built):
-    package = package_name(REPO / "fmus" / "fsr")
     with zipfile.ZipFile(built / "fmus" / "plant.fmu") as fmu:
         members = set(fmu.namelist())
+        package = f"fsr_{fmu.read('resources/slavemodule.txt').decode().rsplit('_', 1)[1]}"  # fsr_cosim.fmi_binary
         assert {f"resources/{package}/native/libfsr_kernel.so", f"resources/{package}/native/kernel.c"} <= members
         header = fmu.read(f"resources/{package}/native/scalar_generated.h").decode()
     digest = master_command_output([sys.executable, "-c", "from fsr import native; print(native.source_digest())"])
@@ -129,15 +130,20 @@ def test_each_fmu_imports_the_shared_package_under_the_name_of_its_sources(built
     """Two FMUs built from other sources never share a module in one process."""
     package = package_name(REPO / "fmus" / "fsr")
     assert package.startswith("fsr_") and len(package) == len("fsr_") + 12
+    digests = set()
     for name in fmu_sources(REPO / "fmus"):
         with zipfile.ZipFile(built / "fmus" / f"{name}.fmu") as fmu:
-            module = fmu.read("resources/slavemodule.txt").decode()  # fsr_cosim.fmi_binary names it
+            # fsr_cosim.fmi_binary renames the staged package and the script once more, with a
+            # digest of all the FMU's sources: no two FMUs share a module
+            module = fmu.read("resources/slavemodule.txt").decode()
             assert re.fullmatch(rf"fsr_{name}_[0-9a-f]{{12}}", module), module
+            digest = module.rsplit("_", 1)[1]
             script = fmu.read(f"resources/{module}.py").decode()
-            assert f"from {package}." in script and not SHARED_IMPORT.search(script), name
-            host = f"fsr_fmi2_host_{module.rsplit('_', 1)[1]}.py"
+            assert f"from fsr_{digest}." in script and not SHARED_IMPORT.search(script), name
             assert {n.split("/")[1] for n in fmu.namelist() if n.startswith("resources/fsr")} == \
-                {package, f"{module}.py", host, "fsr_fmi2.txt"}, name
+                {f"fsr_{digest}", f"{module}.py", f"fsr_fmi2_host_{digest}.py", "fsr_fmi2.txt"}, name
+            digests.add(digest)
+    assert len(digests) == len(fmu_sources(REPO / "fmus"))
     changed = shutil.copytree(REPO / "fmus" / "fsr", tmp_path / "fsr", ignore=shutil.ignore_patterns("__pycache__"))
     (changed / "filters.py").write_text((changed / "filters.py").read_text() + "\n# another build\n")
     assert package_name(changed) != package
