@@ -26,7 +26,7 @@ def c_host(tmp_path_factory) -> Path:
         pytest.skip("no C compiler for the C host")
     target = tmp_path_factory.mktemp("c_host") / "fmi2_host"
     subprocess.run([compiler, "-O2", "-Wall", "-I", str(Path(fmpy.__file__).parent / "c-code"), "-o", str(target),
-                    str(HERE / "fmi2_host.c"), "-ldl"], check=True)
+                    str(HERE / "fmi2_host.c"), "-ldl", "-lpthread"], check=True)
     return target
 
 

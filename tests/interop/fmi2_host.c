@@ -14,6 +14,9 @@
  *   run:N:T0:H:VRS              N steps from t_k = T0 + k H to t_k+1 (as FMPy steps), each
  *                               followed by a line "row t v..." of the Reals VRS (%.17g);
  *                               stops at the first status not OK
+ *   threads:N:STEPS:H:VRS       N threads at once, each with its own instance from instantiate
+ *                               to free (STEPS steps of H), then a line "row i v..." of each
+ *                               thread's Reals VRS (at most 64); the worst status of all
  *   getreal:VRS  setreal:VRS:VALUES  getinteger:VRS  setinteger:VRS:VALUES
  *   getboolean:VRS  setboolean:VRS:VALUES  getstring:VRS  setstring:VRS:VALUES
  *   status  realstatus  integerstatus  booleanstatus  stringstatus
@@ -23,6 +26,7 @@
  * one of its functions cannot be loaded (2) or the script is wrong (3).
  */
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -58,6 +62,41 @@ static void logger(fmi2ComponentEnvironment environment, fmi2String instance, fm
 }
 
 static const char *const STATUS[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending"};
+
+/* one thread of "threads": its own instance from instantiate to free, then the Reals vr */
+typedef struct {
+    const char *guid, *resources;
+    long steps;
+    double h;
+    size_t n;
+    const fmi2ValueReference *vr;
+    fmi2Real values[64];
+    int status;
+    char name[32];
+} Worker;
+
+static void *work(void *argument)
+{
+    Worker *w = argument;
+    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = F(fmi2Instantiate)(w->name, fmi2CoSimulation, w->guid, w->resources, &callbacks, fmi2False, fmi2False);
+    w->status = c ? fmi2OK : fmi2Fatal;
+    if (c && w->status == fmi2OK)
+        w->status = F(fmi2SetupExperiment)(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+    if (c && w->status == fmi2OK)
+        w->status = F(fmi2EnterInitializationMode)(c);
+    if (c && w->status == fmi2OK)
+        w->status = F(fmi2ExitInitializationMode)(c);
+    for (long k = 0; c && k < w->steps && w->status == fmi2OK; ++k)
+        w->status = F(fmi2DoStep)(c, k * w->h, w->h, fmi2True);
+    if (c && w->status == fmi2OK)
+        w->status = F(fmi2GetReal)(c, w->vr, w->n, w->values);
+    if (c && w->status == fmi2OK)
+        w->status = F(fmi2Terminate)(c);
+    if (c)
+        F(fmi2FreeInstance)(c);
+    return NULL;
+}
 
 static size_t split(char *text, char **items)
 {
@@ -116,6 +155,27 @@ int main(int argc, char **argv)
         } else if (!strcmp(name, "platform") || !strcmp(name, "version")) {
             printf("%s -> %s\n", argv[a], name[0] == 'p' ? F(fmi2GetTypesPlatform)() : F(fmi2GetVersion)());
             continue;
+        } else if (!strcmp(name, "threads")) {
+            static Worker workers[16];
+            pthread_t threads[16];
+            size_t count = strtoul(first, NULL, 10);
+            count = count > 16 ? 16 : count;
+            n = references(fourth, vr);
+            for (size_t i = 0; i < count; ++i) {
+                workers[i] = (Worker){argv[3], argv[2], strtol(second, NULL, 10), strtod(third, NULL), n > 64 ? 64 : n, vr};
+                snprintf(workers[i].name, sizeof workers[i].name, "t%zu", i);
+                pthread_create(&threads[i], NULL, work, &workers[i]);
+            }
+            status = fmi2OK;
+            for (size_t i = 0; i < count; ++i) {
+                pthread_join(threads[i], NULL);
+                printf("row %zu", i);
+                for (size_t j = 0; j < workers[i].n; ++j)
+                    printf(" %.17g", workers[i].values[j]);
+                printf("\n");
+                if (workers[i].status > status)
+                    status = workers[i].status;
+            }
         } else if (!strcmp(name, "use")) {
             size_t i = strtoul(first, NULL, 10);
             c = i < n_instances ? instances[i] : NULL;

@@ -31,3 +31,16 @@ def test_a_c_host_runs_two_instances_and_gets_fmpys_results(name, c_host, extrac
     for column, variable in enumerate(names, start=1):
         np.testing.assert_allclose(first[:, column], theirs[variable][1:], rtol=1e-15, atol=1e-15, err_msg=variable)
     assert np.isfinite(first).all()
+
+
+@pytest.mark.parametrize("name", ["plant", "lqr"])
+def test_threads_of_a_c_host_step_their_own_instances_at_once(name, c_host, extracted):
+    """Four threads of a host without Python instantiate and step at the same time: the
+    interpreter is started once, each call takes the GIL; each thread gets one thread's results."""
+    fmu = extracted[name]
+    refs = fmu.refs(*outputs(fmu)[:64])
+    alone = fmu.run(c_host, f"threads:1:{STEPS}:{T}:{refs}")
+    together = fmu.run(c_host, f"threads:4:{STEPS}:{T}:{refs}")
+    assert alone.returncode == 0 and together.returncode == 0, together.log
+    assert alone.statuses[-1][1] == "OK" and together.statuses[-1][1] == "OK", together.log
+    assert len(together.rows) == 4 and all(row[1:] == alone.rows[0][1:] for row in together.rows)
