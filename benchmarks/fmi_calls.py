@@ -27,7 +27,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from threadpoolctl import threadpool_limits
 
-from fsr_cosim.build import build_fmus, repository_root
+from fsr_cosim.build import Sources, build_fmus, repository_root
 
 T = 1e-3
 N_VALUES = 81
@@ -97,7 +97,8 @@ def main() -> None:
     threadpool_limits(limits=1, user_api="blas")
     with tempfile.TemporaryDirectory(prefix="fmi_calls_") as temporary:
         folder = Path(temporary)
-        ours = dict(zip(("plant", "target"), build_fmus(repository_root(), folder / "ours", ["plant", "target"])))
+        built = build_fmus(Sources.of_repository(repository_root()), folder / "ours", ["plant", "target"])
+        ours = dict(zip(("plant", "target"), built))
         theirs = {name: with_pythonfmu_binary(path, folder / f"{name}_pythonfmu.fmu") for name, path in ours.items()}
         rows = []
         for label, fmus, key in (("pythonfmu's binary", theirs, "theirs"), ("fmus/binary", ours, "ours")):

@@ -16,7 +16,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from fsr_cosim.build import build_fmus, repository_root
+from fsr_cosim.build import Sources, build_fmus, repository_root
 
 HERE = Path(__file__).resolve().parent
 SITE = sysconfig.get_paths()["purelib"]
@@ -57,7 +57,7 @@ def test_two_builds_of_the_plant_from_different_sources_keep_their_own_results(b
     shutil.copytree(repository_root() / "fmus", copy / "fmus", ignore=shutil.ignore_patterns("__pycache__", "*.so"))
     robot = copy / "fmus" / "fsr" / "robot.py"
     robot.write_text(robot.read_text().replace("q0[N_RIGID:] = 0.01", "q0[N_RIGID:] = 0.02"))
-    other = build_fmus(copy, tmp_path / "out", ["plant"])[0]
+    other = build_fmus(Sources.of_repository(copy), tmp_path / "out", ["plant"])[0]
     ours = built_fmus["plant"]
     out = project_less(sys.executable, [ours, other, ours, other])
     first, second, first_again, second_again = out["runs"]
