@@ -79,8 +79,8 @@ def set_values(slave, kind: int, references: memoryview, values: memoryview) -> 
 
 
 def drain(queue: list) -> list:
-    """pythonfmu's log queue as [(status, message)], emptied."""
-    messages = [(int(m.status), str(m.msg)) for m in queue]
+    """pythonfmu's log queue as [(status, category, message)], emptied."""
+    messages = [(int(m.status), str(m.category or ""), str(m.msg)) for m in queue]
     del queue[:]
     return messages
 

@@ -152,7 +152,8 @@ typedef struct {
 } Instance;
 
 /* ------------------------------------------------------------------ logging */
-static void emit(const Instance *fmu, fmi2Status status, const char *text)
+/* one message to the host's logger, in `category` (NULL: the one of its status) */
+static void emit(const Instance *fmu, fmi2Status status, const char *category, const char *text)
 {
     static const char *const CATEGORIES[] = {"logAll", "logStatusWarning", "logStatusDiscard",
                                              "logStatusError", "logStatusFatal"};
@@ -166,7 +167,9 @@ static void emit(const Instance *fmu, fmi2Status status, const char *text)
         escaped[n++] = *c;
     }
     escaped[n] = '\0';
-    fmu->logger(fmu->environment, fmu->name, status, CATEGORIES[status <= fmi2Fatal ? status : 0], "%s", escaped);
+    if (!category || !*category)
+        category = CATEGORIES[status <= fmi2Fatal ? status : 0];
+    fmu->logger(fmu->environment, fmu->name, status, category, "%s", escaped);
 }
 
 static void log_message(const Instance *fmu, fmi2Status status, const char *format, ...)
@@ -176,7 +179,7 @@ static void log_message(const Instance *fmu, fmi2Status status, const char *form
     va_start(arguments, format);
     vsnprintf(text, sizeof text, format, arguments);
     va_end(arguments);
-    emit(fmu, status, text);
+    emit(fmu, status, NULL, text);
 }
 
 /* fmi2Error (the instance goes to the error state) with a message naming the call */
@@ -188,7 +191,7 @@ static fmi2Status fail(Instance *fmu, const char *call, const char *format, ...)
     va_start(arguments, format);
     vsnprintf(text + n, sizeof text - n, format, arguments);
     va_end(arguments);
-    emit(fmu, fmi2Error, text);
+    emit(fmu, fmi2Error, NULL, text);
     if (fmu->state != FATAL)
         fmu->state = ERROR;
     return fmi2Error;
@@ -229,7 +232,7 @@ static fmi2Status python_failure(Instance *fmu, const char *call)
     return fail(fmu, call, "%s", text);
 }
 
-/* forward what the slave logged (pythonfmu's log queue) through the host's logger */
+/* forward what the slave logged (pythonfmu's log queue), in its categories, to the host's logger */
 static fmi2Status drain_log(Instance *fmu, const char *call)
 {
     if (!fmu->queue || py.ListSize(fmu->queue) <= 0)
@@ -243,8 +246,8 @@ static fmi2Status drain_log(Instance *fmu, const char *call)
     for (Py_ssize_t i = 0, n = py.ListSize(messages); i < n; ++i) {
         PyObject *entry = py.ListItem(messages, i);
         long status = py.AsLong(py.TupleItem(entry, 0));
-        const char *text = py.AsUTF8(py.TupleItem(entry, 1));
-        emit(fmu, status >= fmi2OK && status <= fmi2Fatal ? (fmi2Status)status : fmi2Error, text ? text : "");
+        const char *category = py.AsUTF8(py.TupleItem(entry, 1)), *text = py.AsUTF8(py.TupleItem(entry, 2));
+        emit(fmu, status >= fmi2OK && status <= fmi2Fatal ? (fmi2Status)status : fmi2Error, category, text ? text : "");
     }
     py.DecRef(messages);
     return fmi2OK;

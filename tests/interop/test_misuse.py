@@ -166,3 +166,12 @@ def test_instantiate_refuses_a_wrong_guid_or_folder(extracted, c_host, tmp_path)
     done = plant.run(c_host, "instantiate", "free", resources=tmp_path.as_uri())
     assert done.returncode == 0 and done.statuses[0] == ("instantiate", "null")
     assert f"cannot read {tmp_path}/fsr_fmi2.txt" in done.log
+
+
+def test_a_step_that_blows_up_is_logged_in_the_slaves_category(extracted, c_host):
+    """The plant logs a state that stopped being finite in its own FMI log category, which hosts
+    (the master's divergence detection) read: the binary passes the slave's categories through."""
+    plant = extracted["plant"]
+    done, calls = run_case(plant, c_host, STATES["stepFailed"])
+    assert done.status(calls[-1]) == "Discard"
+    assert "[i0] 3 divergence: i0: the step from t = 0 s" in done.log, done.log

@@ -105,8 +105,8 @@ def test_a_tolerance_given_at_setup_is_honoured(built_fmus, tmp_path, reference,
     assert all(errors[key] < BOUNDS[key] for key in BOUNDS), errors
 
 
-def test_a_bad_tolerance_is_reported_at_initialisation_and_refuses_every_step(built_fmus, tmp_path, fmu_messages):
+def test_a_bad_tolerance_fails_initialisation(built_fmus, tmp_path, fmu_messages):
     with pytest.raises(FMICallException) as failure:
         _run_fmu(built_fmus["plant"], tmp_path, LOADS["free"], tolerance=-1e-6)
-    assert failure.value.status == 2
+    assert failure.value.status == 3 and failure.value.function == "fmi2ExitInitializationMode"
     assert "tolerance = -1e-06: must be a finite number > 0" in fmu_messages()
