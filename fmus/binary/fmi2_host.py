@@ -8,6 +8,7 @@ reference) when the slave has one, except those in ``slave.fmi_real_read_hooks``
 references whose getter computes the value: read through ``get_real``).
 """
 import importlib
+import os
 from array import array
 import sys
 import traceback
@@ -37,9 +38,23 @@ def prepare(site_packages: str, started: int) -> None:
         sys.path[:] = [p for p in sys.path if p not in before] + before
 
 
+def slave_module(module_name: str):
+    """The FMU's module. Another extraction of the same build imported it first when it is in
+    sys.modules already (the same code); if that folder is gone (a host removed it after its
+    run), every module of the build is imported again from this one, since they may still read
+    their files (compiled kernels)."""
+    module = sys.modules.get(module_name)
+    if module is not None and not os.path.exists(module.__file__):
+        suffix = "_" + module_name.rsplit("_", 1)[1]  # the build's digest, in every module name
+        for name in [name for name in sys.modules if name.split(".")[0].endswith(suffix)]:
+            del sys.modules[name]
+        importlib.invalidate_caches()
+    return importlib.import_module(module_name)
+
+
 def instantiate(module_name: str, class_name: str, instance_name: str, resources: str, visible: int):
     """A new slave -> (slave, variable table (bytes), Real buffer or None, log queue, names)."""
-    slave_class = getattr(importlib.import_module(module_name), class_name)
+    slave_class = getattr(slave_module(module_name), class_name)
     slave = slave_class(instance_name=instance_name, resources=resources, visible=bool(visible))
     size = max(slave.vars, default=-1) + 1
     table, names = bytearray(size), [""] * size

@@ -1,4 +1,4 @@
-"""FMUs in one process never share Python code: the four FMUs and the plant again, run by FMPy
+"""FMUs in one process never share Python code: the four FMUs, the plant and the LQR again, run by FMPy
 in a Python that cannot import the project (the interpreter of this venv, whose libpython is
 shared, and Debian's python3, which has it linked statically); and two builds of the plant
 from different sources, each giving its own results. Also: two threads stepping their own
@@ -43,10 +43,12 @@ def interpreters():
 
 @pytest.mark.parametrize("python", interpreters())
 def test_the_four_fmus_and_the_plant_again_in_one_process_without_the_project(python, built_fmus):
-    order = ["plant", "target", "tracker", "lqr", "plant"]
+    """FMPy removes each FMU's folder after its run: the plant and the LQR run again from new
+    folders, with their compiled kernels, and give the same results."""
+    order = ["plant", "target", "tracker", "lqr", "plant", "lqr"]
     out = project_less(python, [built_fmus[name] for name in order])
     assert out["missing"] == ["fsr", "master", "fsr_cosim"]  # the project is not importable there
-    assert len(out["runs"]) == 5 and out["runs"][0] == out["runs"][4]
+    assert len(out["runs"]) == 6 and out["runs"][0] == out["runs"][4] and out["runs"][3] == out["runs"][5]
     assert all(r["time"] == pytest.approx(STOP) for r in out["runs"])
     assert "fsr" not in out["modules"] and "pythonfmu" not in out["modules"]
     assert len([m for m in out["modules"] if m.startswith("fsr_") and m.count("_") == 1]) == 4  # a package per FMU
