@@ -371,13 +371,13 @@ def _plot(lines: Sequence[Line], keys: Sequence[str], bisect: BisectSpec | None,
     figure = new_figure(height=4.5)
     axes = figure.add_subplot()
     if bisect:
-        names = [line.name for line in lines]
-        brackets = [line.search.bracket() for line in lines]
+        brackets = [(line.name, line.search.bracket()) for line in lines]
         axes.set_yscale("log")
-        axes.scatter(names, [b["docking_edge"] or math.nan for b in brackets], marker="o", color="tab:blue",
-                     label="docks")
-        axes.scatter(names, [b["failing_edge"] or math.nan for b in brackets], marker="v", color="tab:red",
-                     label="fails")
+        for edge, marker, color, label in (("docking_edge", "o", "tab:blue", "docks"),
+                                           ("failing_edge", "v", "tab:red", "fails")):
+            found = [(name, bracket[edge]) for name, bracket in brackets if bracket[edge] is not None]
+            axes.scatter([name for name, _ in found], [value for _, value in found], marker=marker, color=color,
+                         label=label)  # a line whose edge is none (nothing failed) shows none
         axes.set_ylabel(bisect.key)
         axes.set_title(f"{title}: the boundary of docking in {bisect.key}", fontsize="medium")
         axes.tick_params(axis="x", labelrotation=20)

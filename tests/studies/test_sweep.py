@@ -95,3 +95,13 @@ def test_a_bad_bisect_is_refused(text):
 def test_the_bisected_key_cannot_also_vary(decay_scenario, tmp_path):
     with pytest.raises(SspError, match="also varied"):
         sweep(RunRequest(decay_scenario), [parse_vary("step=0.1,0.2")], BisectSpec("step", 0.01, 0.3), tmp_path)
+
+
+def test_a_bisection_whose_ends_both_dock_says_so(decay_scenario, decay_docks, tmp_path):
+    """From 10 /s to 20 /s at T = 0.05 s every run docks: the line reports the docking end,
+    no failing one, after its two runs, and the figure is drawn all the same."""
+    line, = sweep(RunRequest(decay_scenario, step=T), [], parse_bisect("tracker.rate=10:20", 0.05, 2), tmp_path,
+                  workers=1, progress=False)
+    bracket = line.search.bracket()
+    assert bracket["docking_edge"] == 20.0 and bracket["failing_edge"] is None and len(line.runs) == 2
+    assert (tmp_path / SWEEP_PNG).read_bytes()[:4] == b"\x89PNG"
