@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 import scipy.linalg  # noqa: F401 -- loads scipy's own OpenBLAS now, so that the one-thread
 # limit below covers it too (the LQR FMU would load it later, outside the limit)
+from hypothesis import settings
 from threadpoolctl import threadpool_limits
 
 from master.build import build_fmus, fmu_sources, repository_root
@@ -17,6 +18,12 @@ REPO = repository_root()
 # than one thread on this 2-core machine (LQR sample: 8 ms against 0.35 ms). `master run`
 # limits BLAS the same way.
 threadpool_limits(limits=1, user_api="blas")
+
+# Property tests draw the same examples on every run and every machine: derandomized (the
+# examples follow from each test's own code, whatever --hypothesis-seed says) and without the
+# example database, so that nothing depends on a .hypothesis/ folder left by earlier runs.
+settings.register_profile("repository", derandomize=True, database=None)
+settings.load_profile("repository")
 
 
 @pytest.fixture(scope="session")

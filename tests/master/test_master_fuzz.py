@@ -16,6 +16,11 @@ from master.plan import read_scenario
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
+def test_the_examples_are_the_same_on_every_run():
+    """tests/conftest.py loads the repository's profile: no random seed, no example database."""
+    assert SETTINGS.derandomize and SETTINGS.database is None
+
+
 def _read_folder_with_ssd(data: bytes) -> None:
     with tempfile.TemporaryDirectory() as folder:
         Path(folder, "SystemStructure.ssd").write_bytes(data)
