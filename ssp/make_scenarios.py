@@ -1,9 +1,18 @@
 """Write the robot scenarios of SPEC section 5 into ssp/<name>/ (SystemStructure.ssd and one
 .ssv file per component whose parameters differ from the FMU's defaults).
 
-All scenarios share one wiring of the four FMUs (the closed loop of the paper); they differ
-in parameters, step and stop time. Run `python ssp/make_scenarios.py` after changing this
-file; a test checks that the committed folders are what it writes.
+All scenarios but free_vibration (the plant alone) share one wiring of the four FMUs (the
+closed loop of the paper); they differ in parameters, step and stop time. Run
+`python ssp/make_scenarios.py` after changing this file; a test checks that the committed
+folders are what it writes.
+
+Written so that other SSP tools take the files as they are:
+* each component declares each connector once, however many connections read it;
+* the step is in the master's own annotation and in OSP's (osp:FixedStepAlgorithm, which
+  libcosim reads from ssd:DefaultExperiment by the literal prefix osp, declared on the root:
+  libcosim takes every XML attribute of osp:Algorithm, an xmlns one too, for an algorithm);
+* every .ssv ParameterSet has the same name, PARAMETER_SET: ecos collects the sets of all
+  components by that name and applies one name per initialization.
 """
 from __future__ import annotations
 
@@ -15,6 +24,9 @@ HERE = Path(__file__).resolve().parent
 NAMESPACES = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
               'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
               'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"')
+OSP_NAMESPACE = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+PARAMETER_SET = "initialValues"
+LOOP = ("target", "tracker", "lqr", "plant")
 
 
 def _vector(start: str, end: str, n: int, start_offset: int = 0, end_offset: int = 0):
@@ -46,11 +58,16 @@ def closed_loop() -> list[tuple[tuple[str, str], tuple[str, str]]]:
 
 @dataclass(frozen=True)
 class Scenario:
+    """`components` in SSD order; the closed loop wires them when they are LOOP, else
+    `outputs` lists the (instance, output) connectors to declare."""
+
     name: str
     purpose: str
     step: float
     stop: float = 5.0
     parameters: dict[str, dict[str, float | int]] = field(default_factory=dict)
+    components: tuple[str, ...] = LOOP
+    outputs: tuple[tuple[str, str], ...] = ()
 
 
 # The paper's final scheme: modified tracker (Sec. IV, delta_i = 20, eps_sat = 0.02), LQR on
@@ -72,12 +89,15 @@ SCENARIOS = [
              parameters={"tracker": FINAL_TRACKER, "lqr": {**FINAL_LQR, "compensation": 1}}),
     Scenario("no_vibration_control", "docking_case2 with the LQR disabled", step=1e-3,
              parameters={"tracker": FINAL_TRACKER, "lqr": {**FINAL_LQR, "enabled": 0}}),
+    Scenario("free_vibration", "the plant alone, free of control, from Eq. (67): the arms vibrate, energy "
+             "and momenta are conserved", step=1e-3, stop=1.0, components=("plant",),
+             outputs=(("plant", "energy"),)),
 ]
 
 
-def _parameter_set(name: str, values: dict[str, float | int]) -> str:
+def _parameter_set(values: dict[str, float | int]) -> str:
     lines = [f'<?xml version="1.0" encoding="UTF-8"?>',
-             f'<ssv:ParameterSet {NAMESPACES} version="1.0" name="{name}">', "  <ssv:Parameters>"]
+             f'<ssv:ParameterSet {NAMESPACES} version="1.0" name="{PARAMETER_SET}">', "  <ssv:Parameters>"]
     for parameter, value in values.items():
         kind = "Integer" if isinstance(value, int) else "Real"
         lines.append(f'    <ssv:Parameter name="{parameter}"><ssv:{kind} value="{value!r}"/></ssv:Parameter>')
@@ -86,35 +106,47 @@ def _parameter_set(name: str, values: dict[str, float | int]) -> str:
 
 
 def _system(scenario: Scenario) -> str:
-    wires = closed_loop()
-    connectors: dict[str, list[tuple[str, str]]] = {n: [] for n in ("target", "tracker", "lqr", "plant")}
+    wires = closed_loop() if scenario.components == LOOP else []
+    # {instance: {connector: kind}}: an output read by two connections is declared once
+    connectors: dict[str, dict[str, str]] = {n: {} for n in scenario.components}
     for (se, sv), (ee, ev) in wires:
-        connectors[se].append((sv, "output"))
-        connectors[ee].append((ev, "input"))
+        connectors[se][sv] = "output"
+        connectors[ee][ev] = "input"
+    for instance, output in scenario.outputs:
+        connectors[instance][output] = "output"
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f"<!-- {scenario.name}: {scenario.purpose}. Written by ssp/make_scenarios.py. -->",
-             f'<ssd:SystemStructureDescription {NAMESPACES} version="1.0" name="{scenario.name}">',
+             f'<ssd:SystemStructureDescription {NAMESPACES} xmlns:osp="{OSP_NAMESPACE}" version="1.0" '
+             f'name="{scenario.name}">',
              '  <ssd:System name="robot">', "    <ssd:Elements>"]
     for instance, ports in connectors.items():
         lines.append(f'      <ssd:Component name="{instance}" type="application/x-fmu-sharedlibrary" '
                      f'source="resources/{instance}.fmu">')
         lines.append("        <ssd:Connectors>")
         lines += [f'          <ssd:Connector name="{port}" kind="{kind}"><ssc:Real/></ssd:Connector>'
-                  for port, kind in ports]
+                  for port, kind in ports.items()]
         lines.append("        </ssd:Connectors>")
         if instance in scenario.parameters:
             lines.append(f'        <ssd:ParameterBindings><ssd:ParameterBinding source="{instance}.ssv"/>'
                          "</ssd:ParameterBindings>")
         lines.append("      </ssd:Component>")
-    lines += ["    </ssd:Elements>", "    <ssd:Connections>"]
-    lines += [f'      <ssd:Connection startElement="{se}" startConnector="{sv}" endElement="{ee}" '
-              f'endConnector="{ev}"/>' for (se, sv), (ee, ev) in wires]
-    lines += ["    </ssd:Connections>", "  </ssd:System>",
+    lines.append("    </ssd:Elements>")
+    if wires:
+        lines.append("    <ssd:Connections>")
+        lines += [f'      <ssd:Connection startElement="{se}" startConnector="{sv}" endElement="{ee}" '
+                  f'endConnector="{ev}"/>' for (se, sv), (ee, ev) in wires]
+        lines.append("    </ssd:Connections>")
+    lines += ["  </ssd:System>",
               f'  <ssd:DefaultExperiment startTime="0.0" stopTime="{scenario.stop!r}">',
-              '    <ssd:Annotations><ssc:Annotation type="org.fsr-cosim.master">',
-              f'      <master:FixedStep xmlns:master="urn:fsr-cosim:master:1" stepSize="{scenario.step!r}" '
+              "    <ssd:Annotations>",
+              '      <ssc:Annotation type="org.fsr-cosim.master">',
+              f'        <master:FixedStep xmlns:master="urn:fsr-cosim:master:1" stepSize="{scenario.step!r}" '
               'algorithm="gauss-seidel"/>',
-              "    </ssc:Annotation></ssd:Annotations>", "  </ssd:DefaultExperiment>",
+              "      </ssc:Annotation>",
+              '      <ssc:Annotation type="com.opensimulationplatform">',
+              f'        <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="{scenario.step!r}"/></osp:Algorithm>',
+              "      </ssc:Annotation>",
+              "    </ssd:Annotations>", "  </ssd:DefaultExperiment>",
               "</ssd:SystemStructureDescription>", ""]
     return "\n".join(lines)
 
@@ -123,7 +155,7 @@ def scenario_files(scenario: Scenario) -> dict[str, str]:
     """{file name: text} of one scenario folder."""
     files = {"SystemStructure.ssd": _system(scenario)}
     for instance, values in scenario.parameters.items():
-        files[f"{instance}.ssv"] = _parameter_set(instance, values)
+        files[f"{instance}.ssv"] = _parameter_set(values)
     return files
 
 
