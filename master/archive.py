@@ -1,20 +1,24 @@
 """Safe unpacking of untrusted zip archives (.ssp scenarios and the .fmu files they hold).
 
 Rejected: entries with absolute paths, drive letters, backslashes or ``..`` components,
-symbolic links, more entries or more bytes than the limits, entries whose compression
-ratio marks a zip bomb, and entries that inflate beyond their declared size. Nothing is
-written outside `destination`.
+symbolic links, encrypted entries, compression methods other than stored and deflated, more
+entries or more bytes than the limits, entries whose compression ratio marks a zip bomb, and
+entries that inflate beyond their declared size or whose data is damaged. Nothing is written
+outside `destination`.
 """
 from __future__ import annotations
 
 import stat
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from .errors import Problem, SspError
 
 CHUNK_BYTES = 1 << 16
+ENCRYPTED = 0x1  # general purpose flag bit 0 (zip APPNOTE 4.4.4)
+COMPRESSION_METHODS = (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED)  # what SSP and FMU archives use
 
 
 @dataclass(frozen=True)
@@ -30,22 +34,25 @@ class ArchiveLimits:
 DEFAULT_LIMITS = ArchiveLimits()
 
 
-def unpack_archive(archive: Path, destination: Path, limits: ArchiveLimits = DEFAULT_LIMITS) -> Path:
-    """Unpack `archive` into the (new or empty) folder `destination` and return it.
+def unpack_archive(archive: Path, destination: Path, limits: ArchiveLimits = DEFAULT_LIMITS,
+                   shown_as: str | None = None) -> Path:
+    """Unpack `archive` into the (new or empty) folder `destination` and return it; problems
+    name it `shown_as` (default: its file name).
 
     Raises SspError listing every unsafe entry, before anything is written."""
+    name = shown_as or archive.name
     try:
         with zipfile.ZipFile(archive) as zipped:
             entries = zipped.infolist()
-            problems = archive_problems(archive.name, entries, limits)
+            problems = archive_problems(name, entries, limits)
             if problems:
                 raise SspError(problems)
             destination.mkdir(parents=True, exist_ok=True)
             for entry in entries:
                 if not entry.is_dir():
-                    _extract_entry(zipped, entry, destination, archive.name)
+                    _extract_entry(zipped, entry, destination, name)
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError) as error:
-        raise SspError([Problem(archive.name, f"not a readable zip archive ({error})")]) from error
+        raise SspError([Problem(name, f"not a readable zip archive ({error})")]) from error
     return destination
 
 
@@ -77,6 +84,10 @@ def _entry_problems(entry: zipfile.ZipInfo, limits: ArchiveLimits) -> list[str]:
         reasons.append("path escapes the archive folder")
     if stat.S_ISLNK(entry.external_attr >> 16):
         reasons.append("symbolic link")
+    if entry.flag_bits & ENCRYPTED:
+        reasons.append("encrypted (not supported)")
+    if entry.compress_type not in COMPRESSION_METHODS:
+        reasons.append(f"compression method {entry.compress_type} is not supported (only stored and deflated)")
     if entry.file_size > limits.ratio_floor_bytes and \
             entry.file_size > limits.max_ratio * max(entry.compress_size, 1):
         reasons.append(f"inflates {entry.compress_size} to {entry.file_size} bytes (zip bomb)")
@@ -97,5 +108,8 @@ def _extract_entry(zipped: zipfile.ZipFile, entry: zipfile.ZipInfo, destination:
                 if written > entry.file_size:
                     raise SspError([Problem(location, "inflates beyond its declared size")])
                 sink.write(chunk)
+    except (zipfile.BadZipFile, EOFError, zlib.error) as error:  # bad CRC, header, truncated or
+        # corrupt deflate data: what zipfile and zlib raise for damaged entries
+        raise SspError([Problem(location, f"cannot be unpacked ({error})")]) from error
     except OSError as error:
-        raise SspError([Problem(location, f"cannot be unpacked ({error.strerror})")]) from error
+        raise SspError([Problem(location, f"cannot be unpacked ({error.strerror or error})")]) from error

@@ -10,13 +10,16 @@ class MasterError(Exception):
 
 @dataclass(frozen=True)
 class Problem:
-    """One thing wrong with the input, and where it is (``file:line`` or an option name)."""
+    """One thing wrong with the input, and where it is (``file:line`` or an option name).
+    Shown on one line: characters that are not printable (a line break in a name read from
+    the input) appear as their Python escapes."""
 
     location: str
     message: str
 
     def __str__(self) -> str:
-        return f"{self.location}: {self.message}"
+        text = f"{self.location}: {self.message}"
+        return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class SspError(MasterError):

@@ -145,8 +145,11 @@ def _connector_problems(component, fmu: FmuInterface) -> list[Problem]:
             problems.append(Problem(connector.location,
                                     f"{component.name}: the FMU has no variable {connector.name!r}"))
             continue
-        causality = CAUSALITY_OF_KIND.get(connector.kind, variable.causality)
-        if causality != variable.causality:
+        causality = CAUSALITY_OF_KIND.get(connector.kind)
+        if causality is None:  # the schema admits one more kind, inout
+            problems.append(Problem(connector.location, f"{component.name}.{connector.name}: connector "
+                                    f"kind {connector.kind} matches no FMI 2.0 causality"))
+        elif causality != variable.causality:
             problems.append(Problem(connector.location, f"{component.name}.{connector.name}: connector "
                                     f"kind {connector.kind} but the FMU says {variable.causality}"))
         if connector.type is not None and connector.type != variable.type:

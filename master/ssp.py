@@ -2,10 +2,12 @@
 
 Accepted subset (anything else is reported, never ignored):
 * one ssd:System of ssd:Component elements of type application/x-fmu-sharedlibrary whose
-  source is a relative path inside the scenario (by convention resources/<name>.fmu);
+  source is a relative path inside the scenario (by convention resources/<name>.fmu), each
+  connector name declared once per component;
 * ssd:Connection between component connectors, optionally with ssc:LinearTransformation;
-* component ssd:ParameterBinding with inline ssv:ParameterSet or a source .ssv file
-  (no prefix, no ssm:ParameterMapping), values of type Real, Integer, Boolean, String;
+* component ssd:ParameterBinding with inline ssv:ParameterSet or a source .ssv file resolved
+  against the SSD (no prefix, no sourceBase="component", no ssm:ParameterMapping), both checked
+  against the SSV schema, values of type Real, Integer (32 bits), Boolean, String;
 * ssd:DefaultExperiment startTime/stopTime, and the fixed step in an annotation (on the
   root or on DefaultExperiment) of type ``org.fsr-cosim.master`` (element
   ``master:FixedStep`` with ``stepSize`` and optional ``algorithm``, namespace MASTER_NS)
@@ -34,6 +36,7 @@ FMU_TYPE = "application/x-fmu-sharedlibrary"
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 ALGORITHM_NAMES = ("gauss-seidel", "jacobi")
 VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
+INTEGER_MIN, INTEGER_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
 
 def open_scenario(scenario: Path, workdir: Path) -> Path:
@@ -125,9 +128,15 @@ class _SsdReader:
             self.problem(element, f"component {name}: implementation {element.get('implementation')} "
                                   "is not supported (only CoSimulation)")
         path = self.referenced_file(element, source, f"component {name} source")
-        connectors = tuple(self.connector(c) for c in
-                           element.iterfind(f"{tag('ssd', 'Connectors')}/{tag('ssd', 'Connector')}"))
-        return Component(name=name, source=source, fmu_path=path, connectors=connectors,
+        connectors: dict[str, Connector] = {}
+        for child in element.iterfind(f"{tag('ssd', 'Connectors')}/{tag('ssd', 'Connector')}"):
+            connector = self.connector(child)
+            if connector.name in connectors:
+                self.problem(child, f"component {name}: connector {connector.name!r} declared twice "
+                                    f"(first at {connectors[connector.name].location})")
+                continue
+            connectors[connector.name] = connector
+        return Component(name=name, source=source, fmu_path=path, connectors=tuple(connectors.values()),
                          location=where(SSD_NAME, element))
 
     def connector(self, element: etree._Element) -> Connector:
@@ -194,12 +203,23 @@ class _SsdReader:
             self.problem(binding, f"ParameterBinding type {binding.get('type')!r} is not supported")
         if binding.find(tag("ssd", "ParameterMapping")) is not None:
             self.problem(binding, "ssd:ParameterMapping is not supported")
+        if binding.get("sourceBase", "SSD") != "SSD":
+            self.problem(binding, f"ParameterBinding sourceBase {binding.get('sourceBase')!r} is not "
+                                  "supported (only SSD)")
         source = binding.get("source")
+        values = binding.find(tag("ssd", "ParameterValues"))
         if source is not None:
+            if values is not None:
+                self.problem(values, "ParameterBinding has both a source and ssd:ParameterValues")
             return self.parameter_file(component, binding, source)
-        parameter_set = binding.find(f"{tag('ssd', 'ParameterValues')}/{tag('ssv', 'ParameterSet')}")
+        parameter_set = None if values is None else values.find(tag("ssv", "ParameterSet"))
         if parameter_set is None:
             self.problem(binding, "ParameterBinding has neither a source nor an inline ssv:ParameterSet")
+            return []
+        # the SSD schema admits any content here (XML Schema 1.0 cannot say ssv:ParameterSet)
+        problems = schema_problems(parameter_set, "SystemStructureParameterValues.xsd", SSD_NAME)
+        if problems:
+            self.problems.extend(problems)
             return []
         return self.parameter_set(component, parameter_set, SSD_NAME)
 
@@ -274,8 +294,8 @@ class _SsdReader:
 
     def step_from(self, annotation: etree._Element, element_name: str,
                   attribute: str) -> StepSetting | None:
-        matches = [e for e in annotation.iter() if isinstance(e.tag, str) and
-                   (e.tag == element_name or etree.QName(e).localname == element_name)]
+        matches = [e for e in annotation.iter()  # elements only: see xmlio.read_xml
+                   if e.tag == element_name or etree.QName(e).localname == element_name]
         if not matches:
             self.problem(annotation, f"annotation {annotation.get('type')} has no {element_name} element")
             return None
@@ -302,9 +322,12 @@ def parse_value(value_type: str, text: str) -> ParameterValue:
         return value
     if value_type in ("Integer", "Enumeration"):
         try:
-            return int(text)
+            value = int(text)
         except ValueError:
             raise ValueError(f"{text!r} is not an integer") from None
+        if not INTEGER_MIN <= value <= INTEGER_MAX:
+            raise ValueError(f"{text!r} is outside the 32-bit range of an FMI 2.0 Integer")
+        return value
     if value_type == "Boolean":
         if text.strip().lower() not in ("true", "false", "1", "0"):
             raise ValueError(f"{text!r} is not a boolean (true, false, 1, 0)")
@@ -320,10 +343,13 @@ def _scenario_file(root: Path, relative: str | None, what: str) -> Path:
     if pure.is_absolute() or ".." in pure.parts or "\\" in relative or ":" in relative:
         raise SspError([Problem(what, "must be a relative path inside the scenario")])
     path = root.joinpath(*pure.parts)
-    if any(p.is_symlink() for p in [path, *path.parents] if p.is_relative_to(root) and p != root):
-        raise SspError([Problem(what, "is a symbolic link")])
-    if not path.is_file():
-        raise SspError([Problem(what, "missing from the scenario")])
+    try:
+        if any(p.is_symlink() for p in [path, *path.parents] if p.is_relative_to(root) and p != root):
+            raise SspError([Problem(what, "is a symbolic link")])
+        if not path.is_file():
+            raise SspError([Problem(what, "missing from the scenario")])
+    except OSError as error:  # a name too long for the file system, and the like
+        raise SspError([Problem(what, f"cannot be looked up ({error.strerror})")]) from error
     return path
 
 

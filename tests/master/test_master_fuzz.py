@@ -1,13 +1,14 @@
 """Fuzzing the reader: whatever the bytes, it returns a description or raises SspError."""
 from __future__ import annotations
 
+import codecs
 import io
 import tempfile
 import zipfile
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from master.errors import SspError
@@ -54,6 +55,19 @@ def test_mutated_valid_ssd(data):
                                             "<!DOCTYPE a>", "]]>", "é", "<ssd:Component/>"]))
         text = text[:position] + insert + text[position + cut:]
     _read_folder_with_ssd(text.encode("utf-8", "surrogatepass"))
+
+
+BYTE_ORDER_MARKS = [b"", codecs.BOM_UTF8, codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE, codecs.BOM_UTF32_LE,
+                    codecs.BOM_UTF32_BE]
+
+
+@SETTINGS
+@given(st.text(max_size=20), st.sampled_from(BYTE_ORDER_MARKS), st.sampled_from(["utf-8", "utf-16-le"]))
+@example("NaNUTF-8", b"", "utf-8")  # once escaped read_xml as expat's LookupError
+@example("EBCDIC-US", b"", "utf-16-le")  # the same, from UTF-16 without a byte-order mark
+def test_any_declared_encoding_byte_order_mark_and_codec(encoding, mark, codec):
+    ssd = _valid_ssd().replace('encoding="UTF-8"', f'encoding="{encoding}"', 1)
+    _read_folder_with_ssd(mark + ssd.encode(codec, "surrogatepass"))
 
 
 NAMES = st.one_of(st.sampled_from(["SystemStructure.ssd", "resources/a.fmu", "../x", "/abs", "a/../../b",
