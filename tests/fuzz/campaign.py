@@ -9,7 +9,7 @@ and from the test kit of tests/master/conftest.py (clock -> gain -> integrator, 
 parameter set, an .ssv file), and mutates the SSD, the .ssv files, the FMUs' model
 descriptions, the zip structure of the FMUs and of the .ssp archive, the scenario folder and
 the command-line options. Each input is read in a worker process by master.plan.prepare (or
-read_scenario), and a fraction of them through `master validate` or `master run` in a
+read_scenario), or, for a fraction of them, through `master validate` or `master run` in a
 subprocess. The only good outcomes are: accepted, or refused with SspError (exit code 2) on
 one line without a traceback. Anything else is a failure -- another exception, a message on
 more than one line, a traceback, exit code 1 or a signal, a hang past the timeout, a crash
@@ -44,6 +44,7 @@ from tests.fuzz import mutators
 REPO = Path(__file__).resolve().parents[2]
 KIT_FMUS = ("MtClock", "MtGain", "MtIntegrator", "MtFaulty")
 GOOD = ("accepted", "rejected", "cli accepted", "cli rejected", "cli usage error", "cli stopped run")
+NOT_INPUTS = ("mutator error (not an input)",)
 MAX_KEPT = 5000
 
 
@@ -124,6 +125,17 @@ def make_input(rng: random.Random, seeds: list[Seed]) -> Input:
     for _ in range(1 if rng.random() < 0.7 else 2):
         rng.choice(OPERATIONS)(rng, item)
     return item
+
+
+def make_input_or_report(rng: random.Random, seeds: list[Seed], counts) -> Input:
+    """make_input, counting (and printing) a failure of the campaign's own mutators instead of
+    ending a long campaign on it: they are random code, and the readers are what is tested."""
+    while True:
+        try:
+            return make_input(rng, seeds)
+        except Exception:  # noqa: BLE001 -- see the docstring
+            counts["mutator error (not an input)"] += 1
+            traceback.print_exc()
 
 
 def _mutate_ssd(rng, item):
@@ -326,8 +338,8 @@ def main(argv: list[str] | None = None) -> int:
     started = last_report = time.monotonic()
     scratch = Path(tempfile.mkdtemp(prefix="fuzz-"))
     try:
-        while counts.total() < arguments.max and time.monotonic() - started < arguments.seconds:
-            item = make_input(rng, seeds)
+        while _inputs(counts) < arguments.max and time.monotonic() - started < arguments.seconds:
+            item = make_input_or_report(rng, seeds, counts)
             cli = rng.random() < arguments.cli_fraction
             folder = scratch / "input"
             shutil.rmtree(folder, ignore_errors=True)
@@ -341,13 +353,19 @@ def main(argv: list[str] | None = None) -> int:
                     ["run", "--step", "0.1", "--stop", "0.3"]
                 outcome, detail = run_cli(path, options, folder, arguments.cli_timeout)
             else:
-                mode = "prepare" if rng.random() < 0.85 else "read"
+                # prepare reads the FMUs too: always for the kit's small ones, for the robot's
+                # (four model descriptions of hundreds of variables) when one was mutated or
+                # one input in five
+                fmu_mutated = any(".fmu" in what for what in item.what)
+                robot = item.seed.name.startswith("robot")
+                mode = "prepare" if (fmu_mutated or not robot or rng.random() < 0.2) and rng.random() < 0.9 \
+                    else "read"
                 options = [mode]
                 outcome, detail = worker.read(mode, path, folder / "work", arguments.timeout)
             counts[outcome] += 1
             if outcome not in GOOD and kept < MAX_KEPT:
                 kept += 1
-                _keep(out / "failures" / f"{counts.total():07d}-{_slug(outcome)}", folder, path, item,
+                _keep(out / "failures" / f"{_inputs(counts):07d}-{_slug(outcome)}", folder, path, item,
                       options, outcome, detail)
             if time.monotonic() - last_report > 10:
                 last_report = time.monotonic()
@@ -356,9 +374,9 @@ def main(argv: list[str] | None = None) -> int:
         worker.parent.send(None)
         shutil.rmtree(scratch, ignore_errors=True)
     elapsed = time.monotonic() - started
-    report = {"inputs": counts.total(), "seconds": round(elapsed, 1),
-              "inputs_per_second": round(counts.total() / elapsed, 1), "outcomes": dict(counts.most_common()),
-              "failures": sum(n for k, n in counts.items() if k not in GOOD), "seed": arguments.seed}
+    report = {"inputs": _inputs(counts), "seconds": round(elapsed, 1),
+              "inputs_per_second": round(_inputs(counts) / elapsed, 1), "outcomes": dict(counts.most_common()),
+              "failures": sum(n for k, n in counts.items() if k not in GOOD + NOT_INPUTS), "seed": arguments.seed}
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     print(_line(counts, elapsed))
     print(json.dumps(report, indent=2))
@@ -376,12 +394,16 @@ def _keep(target: Path, folder: Path, path: Path, item: Input, options, outcome:
                                        errors="replace")
 
 
+def _inputs(counts) -> int:
+    return counts.total() - sum(counts[k] for k in NOT_INPUTS)
+
+
 def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in text)[:40]
 
 
 def _line(counts, elapsed: float) -> str:
-    total = counts.total()
+    total = _inputs(counts)
     outcomes = ", ".join(f"{k} {n}" for k, n in counts.most_common())
     return f"{total} inputs in {elapsed:.0f} s ({total / max(elapsed, 1e-9):.1f}/s): {outcomes}"
 
@@ -393,8 +415,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--max", type=int, default=10**9, help="stop after N inputs")
     parser.add_argument("--seconds", type=float, default=float("inf"), help="stop after S seconds")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--cli-fraction", type=float, default=0.02,
-                        help="fraction of the inputs also run through the CLI (default 0.02)")
+    parser.add_argument("--cli-fraction", type=float, default=0.01,
+                        help="fraction of the inputs run through the CLI instead (default 0.01)")
     parser.add_argument("--timeout", type=float, default=30.0, help="per input, in process (s)")
     parser.add_argument("--cli-timeout", type=float, default=120.0, help="per CLI run (s)")
     return parser

@@ -5,6 +5,7 @@ Every function takes a random.Random, so that a run is reproducible from its see
 from __future__ import annotations
 
 import codecs
+import copy
 import io
 import random
 import struct
@@ -153,7 +154,7 @@ def _tree_level(rng: random.Random, data: bytes) -> bytes:
 
 
 def _copy(element):
-    return etree.fromstring(etree.tostring(element))
+    return copy.deepcopy(element)
 
 
 def _value(rng: random.Random) -> str:
