@@ -272,6 +272,10 @@ def _experiment(description: SystemDescription, options: RunOptions,
         problems.append(Problem("stop time", f"{stop!r} must be finite and > start time {start!r}"))
     if problems or step is None or stop is None:
         return Experiment(start, start, 1.0, 0, algorithm)
+    if not math.isfinite((stop - start) / step):
+        problems.append(Problem("step size", f"{step!r} s from {start!r} to {stop!r} s: more steps than "
+                                "can be counted"))
+        return Experiment(start, start, 1.0, 0, algorithm)
     return Experiment(start_time=start, stop_time=stop, step_size=step,
                       steps=step_count(start, stop, step), algorithm=algorithm)
 

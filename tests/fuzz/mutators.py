@@ -243,7 +243,7 @@ def _zip_headers(rng: random.Random, data: bytes) -> bytes:
 def arguments(rng: random.Random) -> list[str]:
     """Options after the scenario of `master validate` or `master run`."""
     numbers = ["0", "-1", "1e-3", "0.1", "nan", "inf", "-inf", "1e309", "1e-320", "abc", "", "1,5", "0x1",
-               "1e-300", "5"]
+               "1e-300", "1e300", "-1e300", "5e-324", "5"]
     options = []
     for _ in range(rng.randint(0, 4)):
         choice = rng.random()

@@ -381,6 +381,9 @@ CASES = {
     "negative step option": Case(_scenario_case(_chain), ["--step=-1e-3"], r"step size: -0\.001 must be", "step size"),
     "no step": Case(_scenario_case(lambda kit: _chain(kit).__class__(**{**vars(_chain(kit)), "step": None})),
                     [], r"step size: none given", "step size"),
+    "more steps than a count holds": Case(_scenario_case(_chain), ["--stop", "1e300", "--step", "1e-300"],
+                                          r"step size: 1e-300 s from 0\.0 to 1e\+300 s: more steps than can be "
+                                          r"counted", "step size"),
     "stop before start": Case(_scenario_case(_chain), ["--stop", "0"], r"stop time: 0\.0 must be finite and > start",
                               "stop time"),
 }
