@@ -243,19 +243,24 @@ class _SsdReader:
         return self.parameter_set(component, document, source)
 
     def parameter_set(self, component: str, parameter_set: etree._Element, file: str) -> list[Parameter]:
-        found = []
+        found: dict[str, Parameter] = {}
         for element in parameter_set.iterfind(f"{tag('ssv', 'Parameters')}/{tag('ssv', 'Parameter')}"):
+            name = element.get("name")
+            if name in found:
+                self.problem(element, f"parameter {name!r} given twice in one set (first at "
+                                      f"{found[name].location})", file)
+                continue
             typed = next((child for child in element
                           if child.tag in {tag("ssv", t) for t in VALUE_TYPES}), None)
             if typed is None:
-                self.problem(element, f"parameter {element.get('name')}: only {', '.join(VALUE_TYPES)} "
+                self.problem(element, f"parameter {name}: only {', '.join(VALUE_TYPES)} "
                                       "values are supported", file)
                 continue
             value_type = etree.QName(typed).localname
-            value = self.parameter_value(typed, value_type, element.get("name"), file)
-            found.append(Parameter(component=component, name=element.get("name"), type=value_type,
-                                   value=value, location=where(file, element)))
-        return found
+            value = self.parameter_value(typed, value_type, name, file)
+            found[name] = Parameter(component=component, name=name, type=value_type, value=value,
+                                    location=where(file, element))
+        return list(found.values())
 
     def parameter_value(self, element: etree._Element, value_type: str, name: str,
                         file: str) -> ParameterValue:

@@ -340,6 +340,11 @@ CASES = {
         _ssd_case(lambda ssd: ssd.replace("<ssd:ParameterBinding>", '<ssd:ParameterBinding sourceBase="component">'),
                   _chain_with_k), [],
         r"SystemStructure\.ssd:6: ParameterBinding sourceBase 'component' is not supported", SSD),
+    "parameter twice in one set": Case(_ssv_case(SSV_HEADER + '<ssv:Parameters>\n' + '<ssv:Parameter name="k">'
+                                                 '<ssv:Real value="2"/></ssv:Parameter>\n' * 2 +
+                                                 '</ssv:Parameters></ssv:ParameterSet>'), [],
+                                       r"gain\.ssv:3: parameter 'k' given twice in one set \(first at gain\.ssv:2\)",
+                                       "gain.ssv"),
     "nan in ssv file": Case(_ssv_case(SSV_HEADER + '<ssv:Parameters><ssv:Parameter name="k"><ssv:Real value="INF"/>'
                                       '</ssv:Parameter></ssv:Parameters></ssv:ParameterSet>'),
                             [], r"gain\.ssv:1: parameter k: 'INF' is not a finite number", "gain.ssv"),
