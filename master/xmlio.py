@@ -78,8 +78,8 @@ def _check_utf8(data: bytes, shown_as: str) -> None:
     try:
         data.decode("utf-8")
     except UnicodeDecodeError as error:
-        raise SspError([Problem(f"{shown_as}:{_line_of(data, error.start)}", f"not UTF-8 (byte 0x{data[error.start]:02x} "
-                                f"at offset {error.start})")]) from error
+        raise SspError([Problem(f"{shown_as}:{_line_of(data, error.start)}",
+                                f"not UTF-8 (byte 0x{data[error.start]:02x} at offset {error.start})")]) from error
     declaration = DECLARED_ENCODING.match(data.removeprefix(codecs.BOM_UTF8))
     if declaration and declaration[3].decode().upper() != "UTF-8":
         raise SspError([Problem(f"{shown_as}:1", f"declares encoding {declaration[3].decode()!r}: "
