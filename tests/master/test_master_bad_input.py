@@ -460,3 +460,13 @@ def test_what_xml_allows_around_the_elements_is_read(case, kit, fmu_dir, tmp_pat
                           text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "valid; 2 components, 1 connections" in done.stdout
+
+
+@pytest.mark.xfail(strict=True, reason="master/cli.py prints argparse's usage errors with the arguments as "
+                                       "given; escaping them is for cli.py (found by the fuzz campaign)")
+def test_a_usage_error_about_an_argument_with_a_line_break_is_one_line(kit, fmu_dir, tmp_path):
+    scenario = _chain(kit).write(tmp_path / "s", fmu_dir)
+    done = subprocess.run([sys.executable, "-m", "master", "validate", str(scenario), "--", "--set", "gain.k\nx=1"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1, done.stderr
