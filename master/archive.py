@@ -51,7 +51,8 @@ def unpack_archive(archive: Path, destination: Path, limits: ArchiveLimits = DEF
             for entry in entries:
                 if not entry.is_dir():
                     _extract_entry(zipped, entry, destination, name)
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError) as error:
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError,
+            UnicodeDecodeError) as error:  # the last: an entry name flagged UTF-8 that is not
         raise SspError([Problem(name, f"not a readable zip archive ({error})")]) from error
     return destination
 
@@ -108,8 +109,9 @@ def _extract_entry(zipped: zipfile.ZipFile, entry: zipfile.ZipInfo, destination:
                 if written > entry.file_size:
                     raise SspError([Problem(location, "inflates beyond its declared size")])
                 sink.write(chunk)
-    except (zipfile.BadZipFile, EOFError, zlib.error) as error:  # bad CRC, header, truncated or
-        # corrupt deflate data: what zipfile and zlib raise for damaged entries
+    except (zipfile.BadZipFile, EOFError, zlib.error, UnicodeDecodeError) as error:  # bad CRC or
+        # header, truncated or corrupt deflate data, a local name flagged UTF-8 that is not:
+        # what zipfile and zlib raise for damaged entries
         raise SspError([Problem(location, f"cannot be unpacked ({error})")]) from error
     except OSError as error:
         raise SspError([Problem(location, f"cannot be unpacked ({error.strerror or error})")]) from error

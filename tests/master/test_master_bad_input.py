@@ -89,6 +89,23 @@ def _encrypted_archive(kit, tmp_path, fmu_dir):
     return _write(archive, bytes(data))
 
 
+def _non_utf8_name(headers):
+    """A scenario archive with an entry whose name is flagged UTF-8 but is not (0xc3 0xa9, é,
+    made 0x82 0xa9) in the given headers: "local", "central" or both."""
+    def build(kit, tmp_path, fmu_dir):
+        archive = _archive_with(kit, tmp_path, fmu_dir, [("notes-\u00e9.txt", "x")])
+        data = bytearray(archive.read_bytes())
+        name = "notes-\u00e9.txt".encode()
+        with zipfile.ZipFile(archive) as zipped:
+            local = zipped.getinfo("notes-\u00e9.txt").header_offset + 30
+        central = data.rindex(name)
+        for at in ([local] if "local" in headers else []) + ([central] if "central" in headers else []):
+            assert data[at:at + len(name)] == name
+            data[at + len(name) - 2] = 0x82
+        return _write(archive, bytes(data))
+    return build
+
+
 def _bzip2_entry():
     info = zipfile.ZipInfo("notes.txt")
     info.compress_type = zipfile.ZIP_BZIP2
@@ -231,6 +248,12 @@ CASES = {
                       r"not a readable zip archive", "x.ssp"),
     "encrypted entry (fuzz)": Case(_encrypted_archive, [],
                                    r"bad\.ssp!notes\.txt: encrypted \(not supported\)", ARCHIVE),
+    "entry name flagged UTF-8 that is not (fuzz)": Case(
+        _non_utf8_name(("local", "central")), [],
+        r"bad\.ssp: not a readable zip archive \('utf-8' codec can't decode byte 0x82", ARCHIVE),
+    "local entry name flagged UTF-8 that is not (fuzz)": Case(
+        _non_utf8_name(("local",)), [],
+        r"bad\.ssp!notes-\u00e9\.txt: cannot be unpacked \('utf-8' codec can't decode", ARCHIVE),
     "bzip2 entry": Case(_archive_case(_bzip2_entry()), [],
                         r"bad\.ssp!notes\.txt: compression method 12 is not supported", ARCHIVE),
     "corrupt deflate data (fuzz)": Case(_damaged_archive(_invalid_deflate_block), [],
