@@ -3,6 +3,7 @@ file of this folder).
 
     python -m tests.fuzz.campaign --out fuzz-out [--max N] [--seconds S] [--seed K]
                                   [--cli-fraction F] [--timeout S]
+    python -m tests.fuzz.campaign --replay fuzz-out [...]    (the kept inputs, read again)
 
 Starts from the valid scenarios of ssp/ (their FMUs from build/fmus, after `master build`)
 and from the test kit of tests/master/conftest.py (clock -> gain -> integrator, an inline
@@ -21,6 +22,7 @@ OUT/report.json.
 from __future__ import annotations
 
 import argparse
+import ast
 import collections
 import io
 import json
@@ -327,6 +329,8 @@ def run_cli(path: Path, options: list[str], folder: Path, timeout: float) -> tup
 def main(argv: list[str] | None = None) -> int:
     arguments = _parser().parse_args(argv)
     warnings.simplefilter("ignore")  # zipfile's "Duplicate name" when an input duplicates an entry
+    if arguments.replay:
+        return replay(arguments.replay, arguments.timeout, arguments.cli_timeout)
     out = arguments.out
     (out / "failures").mkdir(parents=True, exist_ok=True)
     rng = random.Random(arguments.seed)
@@ -383,6 +387,30 @@ def main(argv: list[str] | None = None) -> int:
     return 1 if report["failures"] else 0
 
 
+def replay(folders: list[Path], timeout: float, cli_timeout: float) -> int:
+    """Read again every input kept in FOLDER/failures/ (as it was read then: in process or
+    through the command line), with the code as it is now; print each outcome."""
+    worker = Worker()
+    counts: collections.Counter[str] = collections.Counter()
+    try:
+        for kept in sorted(k for folder in folders for k in (folder / "failures").iterdir()):
+            how = next(line for line in (kept / "reason.txt").read_text().splitlines() if line.startswith("how: "))
+            options = ast.literal_eval(how.removeprefix("how: "))
+            path = next(p for p in kept.iterdir() if p.name in ("scenario", "scenario.ssp"))
+            with tempfile.TemporaryDirectory(prefix="fuzz-replay-") as folder:
+                if options[0] in ("validate", "run"):
+                    outcome, _detail = run_cli(path, options, Path(folder), cli_timeout)
+                else:
+                    outcome, _detail = worker.read(options[0], path, Path(folder) / "work", timeout)
+            counts[outcome] += 1
+            print(f"{kept.name}: {outcome}", flush=True)
+    finally:
+        worker.parent.send(None)
+    failures = sum(n for k, n in counts.items() if k not in GOOD)
+    print(f"{counts.total()} kept inputs read again: {dict(counts.most_common())}; {failures} still fail")
+    return 1 if failures else 0
+
+
 def _keep(target: Path, folder: Path, path: Path, item: Input, options, outcome: str, detail: str) -> None:
     target.mkdir(parents=True, exist_ok=True)
     if path.is_dir():
@@ -411,7 +439,10 @@ def _line(counts, elapsed: float) -> str:
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m tests.fuzz.campaign",
                                      description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, required=True, help="folder for failures/ and report.json")
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument("--out", type=Path, help="folder for failures/ and report.json")
+    what.add_argument("--replay", type=Path, nargs="+", metavar="OUT",
+                      help="instead: read again the failing inputs kept in these OUT folders")
     parser.add_argument("--max", type=int, default=10**9, help="stop after N inputs")
     parser.add_argument("--seconds", type=float, default=float("inf"), help="stop after S seconds")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
