@@ -126,9 +126,8 @@ def _load_fmus(description: SystemDescription, workdir: Path) -> tuple[dict[str,
     for index, component in enumerate(description.components):
         if not component.fmu_path.is_file():
             continue  # already reported by the reader
-        try:
-            fmus[component.name] = load_fmu(component.fmu_path, component.source,
-                                            workdir / "fmus" / f"{index}_{component.name}")
+        try:  # the folder is named by the index alone: a component name is untrusted text
+            fmus[component.name] = load_fmu(component.fmu_path, component.source, workdir / "fmus" / str(index))
         except SspError as error:
             problems.extend(error.problems)
     for component in description.components:

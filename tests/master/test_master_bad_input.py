@@ -493,3 +493,19 @@ def test_a_usage_error_about_an_argument_with_a_line_break_is_one_line(kit, fmu_
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1, done.stderr
+
+
+
+@pytest.mark.parametrize("kind", ["too long for a file name", "a path out of the run's folder"])
+def test_component_names_never_reach_the_file_system(kind, kit, fmu_dir, tmp_path):
+    """Each FMU is unpacked into a folder named by its index: a component name too long for a
+    file name (it ended in OSError) or that is a path (the FMU was unpacked outside the run's
+    folder; both found by the fuzz campaign) is just a name."""
+    escaped = tmp_path / "escaped"
+    name = "a" * 300 if kind.startswith("too long") else "x/" + "../" * 40 + str(escaped).lstrip("/")
+    ssd = _chain(kit).ssd().replace('name="gain"', f'name="{name}"').replace('Element="gain"', f'Element="{name}"')
+    scenario = _chain(kit).write(tmp_path / "s", fmu_dir, ssd=ssd)
+    done = subprocess.run([sys.executable, "-m", "master", "validate", str(scenario)], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert not escaped.exists()
