@@ -2,8 +2,9 @@
 `master validate` and `master run`, with exit code 2 and one line on stderr (no traceback)
 that names the file (and line) or the option at fault; nothing is written outside the run's
 own folders. Grouped by what is wrong: archives, encodings, XML, SSD content, parameters, the
-FMUs' model descriptions, options. Cases marked "fuzz" are inputs the fuzz campaign
-(tests/fuzz/campaign.py) found to escape as another exception before the readers were fixed."""
+FMUs' model descriptions, options. Cases marked "fuzz" reproduce inputs of the fuzz campaign
+(tests/fuzz/campaign.py) that a library's own exception (zipfile, zlib, expat, ctypes) would
+otherwise end."""
 from __future__ import annotations
 
 import codecs
@@ -476,8 +477,9 @@ ACCEPTED = {
 
 @pytest.mark.parametrize("case", sorted(ACCEPTED))
 def test_what_xml_allows_around_the_elements_is_read(case, kit, fmu_dir, tmp_path):
-    """Byte-order mark, declarations, comments, processing instructions (which once reached
-    lxml's QName and raised ValueError), whitespace CDATA: the same scenario, valid."""
+    """Byte-order mark, declarations, comments, processing instructions (lxml's QName raises
+    ValueError on one: the reader's tree holds elements only), whitespace CDATA: the same
+    scenario, valid."""
     scenario = _ssd_case(ACCEPTED[case], _chain_with_k)(kit, tmp_path, fmu_dir)
     done = subprocess.run([sys.executable, "-m", "master", "validate", str(scenario)], capture_output=True,
                           text=True, timeout=120)
@@ -486,7 +488,7 @@ def test_what_xml_allows_around_the_elements_is_read(case, kit, fmu_dir, tmp_pat
 
 
 @pytest.mark.xfail(strict=True, reason="master/cli.py prints argparse's usage errors with the arguments as "
-                                       "given; escaping them is for cli.py (found by the fuzz campaign)")
+                                       "given; escaping them is for cli.py (fuzz)")
 def test_a_usage_error_about_an_argument_with_a_line_break_is_one_line(kit, fmu_dir, tmp_path):
     scenario = _chain(kit).write(tmp_path / "s", fmu_dir)
     done = subprocess.run([sys.executable, "-m", "master", "validate", str(scenario), "--", "--set", "gain.k\nx=1"],
@@ -498,9 +500,8 @@ def test_a_usage_error_about_an_argument_with_a_line_break_is_one_line(kit, fmu_
 
 @pytest.mark.parametrize("kind", ["too long for a file name", "a path out of the run's folder"])
 def test_component_names_never_reach_the_file_system(kind, kit, fmu_dir, tmp_path):
-    """Each FMU is unpacked into a folder named by its index: a component name too long for a
-    file name (it ended in OSError) or that is a path (the FMU was unpacked outside the run's
-    folder; both found by the fuzz campaign) is just a name."""
+    """Each FMU is unpacked into a folder named by its index, so that a component name too long
+    for a file name (OSError) or that is a path (out of the run's folder) is just a name (fuzz)."""
     escaped = tmp_path / "escaped"
     name = "a" * 300 if kind.startswith("too long") else "x/" + "../" * 40 + str(escaped).lstrip("/")
     ssd = _chain(kit).ssd().replace('name="gain"', f'name="{name}"').replace('Element="gain"', f'Element="{name}"')
