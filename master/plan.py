@@ -157,9 +157,8 @@ def _load_fmus(description: SystemDescription, workdir: Path) -> tuple[dict[str,
     for index, component in enumerate(description.components):
         if not component.fmu_path.is_file():
             continue  # already reported by the reader
-        try:
-            fmus[component.name] = load_fmu(component.fmu_path, component.source,
-                                            workdir / "fmus" / f"{index}_{component.name}")
+        try:  # the folder is named by the index alone: a component name is untrusted text
+            fmus[component.name] = load_fmu(component.fmu_path, component.source, workdir / "fmus" / str(index))
         except SspError as error:
             problems.extend(error.problems)
     for component in description.components:
@@ -176,8 +175,11 @@ def _connector_problems(component, fmu: FmuInterface) -> list[Problem]:
             problems.append(Problem(connector.location,
                                     f"{component.name}: the FMU has no variable {connector.name!r}"))
             continue
-        causality = CAUSALITY_OF_KIND.get(connector.kind, variable.causality)
-        if causality != variable.causality:
+        causality = CAUSALITY_OF_KIND.get(connector.kind)
+        if causality is None:  # the schema admits one more kind, inout
+            problems.append(Problem(connector.location, f"{component.name}.{connector.name}: connector "
+                                    f"kind {connector.kind} matches no FMI 2.0 causality"))
+        elif causality != variable.causality:
             problems.append(Problem(connector.location, f"{component.name}.{connector.name}: connector "
                                     f"kind {connector.kind} but the FMU says {variable.causality}"))
         if connector.type is not None and connector.type != variable.type:
@@ -299,6 +301,10 @@ def _experiment(description: SystemDescription, options: RunOptions,
     elif not math.isfinite(stop) or not stop > start:
         problems.append(Problem("stop time", f"{stop!r} must be finite and > start time {start!r}"))
     if problems or step is None or stop is None:
+        return Experiment(start, start, 1.0, 0, algorithm)
+    if not math.isfinite((stop - start) / step):
+        problems.append(Problem("step size", f"{step!r} s from {start!r} to {stop!r} s: more steps than "
+                                "can be counted"))
         return Experiment(start, start, 1.0, 0, algorithm)
     return Experiment(start_time=start, stop_time=stop, step_size=step,
                       steps=step_count(start, stop, step), algorithm=algorithm)

@@ -6,8 +6,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
-from fsr_cosim.build import build_fmus, fmu_sources, repository_root
+from fsr_cosim.build import fmu_sources, repository_root
 from fsr_cosim.runs import single_threaded_blas
 
 REPO = repository_root()
@@ -17,6 +18,12 @@ def blas_on_one_thread():
     """BLAS on one thread for the whole session, as `master run` has it (fsr_cosim.runs)."""
     with single_threaded_blas():
         yield
+
+# Property tests draw the same examples on every run and every machine: derandomized (the
+# examples follow from each test's own code, whatever --hypothesis-seed says) and without the
+# example database, so that nothing depends on a .hypothesis/ folder left by earlier runs.
+settings.register_profile("repository", derandomize=True, database=None)
+settings.load_profile("repository")
 
 
 @pytest.fixture(scope="session")
