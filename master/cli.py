@@ -22,7 +22,7 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from . import __version__
-from .errors import MasterError
+from .errors import MasterError, printable
 
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_STOPPED_BY_FMU, EXIT_STOPPED_BY_OBSERVER = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED = 128 + signal.SIGINT
@@ -81,7 +81,7 @@ def _fail(debug: bool, error: BaseException, code: int) -> int:
     if debug:
         traceback.print_exception(error)
     text = str(error) or type(error).__name__
-    print(f"master: {text}", file=sys.stderr)
+    print(f"master: {printable(text)}", file=sys.stderr)
     return code
 
 
@@ -89,7 +89,7 @@ class Parser(argparse.ArgumentParser):
     """argparse with usage errors on one line (exit code 2)."""
 
     def error(self, message: str):
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: {message} (see {self.prog} --help)\n")
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: {printable(message)} (see {self.prog} --help)\n")
 
 
 def _parser(extensions) -> argparse.ArgumentParser:

@@ -106,7 +106,7 @@ class Instance:
         try:
             self._fmu = FMU2Slave(guid=fmu.guid, unzipDirectory=str(fmu.unzip_dir),
                                   modelIdentifier=fmu.model_identifier, instanceName=name)
-        except OSError as error:
+        except Exception as error:  # ctypes' OSError, or FMPy's bare Exception for a missing function
             raise FmuStatusError(FmuFailure(name, "loading its binary", "Error", self.time,
                                             (("", str(error)),))) from error
         inputs = [c for c in plan.couplings if c.connection.end_element == name]

@@ -20,8 +20,12 @@ class Problem:
     message: str
 
     def __str__(self) -> str:
-        text = f"{self.location}: {self.message}"
-        return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+        return printable(f"{self.location}: {self.message}")
+
+
+def printable(text: str) -> str:
+    """`text` on one line: every character that is not printable written as its escape."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class SspError(MasterError):

@@ -487,8 +487,6 @@ def test_what_xml_allows_around_the_elements_is_read(case, kit, fmu_dir, tmp_pat
     assert "valid; 2 components, 1 connections" in done.stdout
 
 
-@pytest.mark.xfail(strict=True, reason="master/cli.py prints argparse's usage errors with the arguments as "
-                                       "given; escaping them is for cli.py (fuzz)")
 def test_a_usage_error_about_an_argument_with_a_line_break_is_one_line(kit, fmu_dir, tmp_path):
     scenario = _chain(kit).write(tmp_path / "s", fmu_dir)
     done = subprocess.run([sys.executable, "-m", "master", "validate", str(scenario), "--", "--set", "gain.k\nx=1"],
