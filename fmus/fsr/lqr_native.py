@@ -25,15 +25,16 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import logging
 import hashlib
+import logging
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from .native import compile_shared
 
 LOG = logging.getLogger(__name__)
 HERE = Path(__file__).resolve().parent / "native"
@@ -70,23 +71,9 @@ def source_digest(source: Path = SOURCE) -> str:
 
 def build_lqr_kernel(folder: Path = HERE, source: Path = SOURCE) -> Path:
     """Compile source into folder/libfsr_lqr.so; LqrKernelBuildError if it cannot."""
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not compiler:
-        raise LqrKernelBuildError("no C compiler (cc or gcc, or $CC) to build the LQR's kernel")
     folder.mkdir(parents=True, exist_ok=True)
-    target = folder / LIBRARY
-    partial = folder / f".{LIBRARY}.{os.getpid()}"
-    command = [compiler, "-O3", "-fPIC", "-shared", f'-DFSR_LQR_DIGEST="{source_digest(source)}"',
-               "-o", str(partial), str(source), "-lm"]
-    try:
-        result = subprocess.run(command, capture_output=True, text=True, check=False)
-    except OSError as error:
-        raise LqrKernelBuildError(f"the C compiler {compiler} could not be run: {error}") from error
-    if result.returncode != 0:
-        partial.unlink(missing_ok=True)
-        raise LqrKernelBuildError(f"{' '.join(command)} failed: {' '.join(result.stderr.split())}")
-    partial.replace(target)  # a new file: a process that has the old one loaded keeps it
-    return target
+    return compile_shared(source, folder / LIBRARY, ["-O3", f'-DFSR_LQR_DIGEST="{source_digest(source)}"'],
+                          LqrKernelBuildError, "the LQR's kernel")
 
 
 def build_in(package: Path, problem: str | None) -> str | None:

@@ -4,6 +4,20 @@ from pathlib import Path
 import pytest
 
 from fsr import lqr_native
+from fsr.robot import Robot
+from fsr.vibration_model import DesignModel
+
+
+@pytest.fixture(scope="session")
+def robot() -> Robot:
+    """The paper's robot, Eq. (65)."""
+    return Robot()
+
+
+@pytest.fixture(scope="session")
+def design(robot) -> DesignModel:
+    """The LQR's design model of the paper's robot, fitted once for the session."""
+    return DesignModel(robot)
 
 
 @pytest.fixture(scope="session")

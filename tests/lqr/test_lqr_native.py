@@ -17,7 +17,6 @@ from fsr import vibration as vib
 from fsr.partition import partition
 from fsr.robot import Robot, RobotParameters, paper_initial_state
 from fsr.vibration_model import DesignModel
-from fsr_cosim.build import package_name
 from fsr_cosim.figures import read_run
 from fsr_cosim.runs import RunRequest, run_apart
 from master.pack import pack_scenario
@@ -29,16 +28,6 @@ T = 1e-3
 #: by a few 1e-9 relative, their gains likewise (test_vibration.test_gain_equals_scipy)
 SOLUTION_AGREEMENT = 1e-7
 REPLAY_SECONDS = 0.3
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return Robot()
-
-
-@pytest.fixture(scope="module")
-def design(robot):
-    return DesignModel(robot)
 
 
 def controller(robot, design, kernel, native=True, **settings):
@@ -320,11 +309,13 @@ def test_cached_design_model_is_the_fit_of_its_robot(tmp_path, robot, design):
 
 
 def test_the_lqr_fmu_carries_the_kernel_and_the_design_model(built_fmus):
-    package = package_name(REPO / "fmus" / "fsr")
     with zipfile.ZipFile(built_fmus["lqr"]) as fmu:
         members = set(fmu.namelist())
-    assert {f"resources/{package}/native/libfsr_lqr.so", f"resources/{package}/native/lqr_kernel.c",
-            f"resources/{package}/native/design_model.npz"} <= members
+    packages = {name.split("/")[1] for name in members if name.endswith("/native/lqr_kernel.c")}
+    assert len(packages) == 1  # the shared package, under the FMU's own name (fsr_<digest>)
+    package, = packages
+    assert package.startswith("fsr_") and {f"resources/{package}/native/libfsr_lqr.so",
+                                           f"resources/{package}/native/design_model.npz"} <= members
 
 
 def test_a_library_that_does_not_load_falls_back_to_numpy_with_one_warning(tmp_path, caplog):

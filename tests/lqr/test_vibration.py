@@ -16,16 +16,6 @@ T = 1e-3
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return Robot()
-
-
-@pytest.fixture(scope="module")
-def design(robot):
-    return DesignModel(robot)
-
-
-@pytest.fixture(scope="module")
 def weights():
     return vib.LqrSettings().weights()
 

@@ -148,9 +148,6 @@ def source_digest() -> str:
 # ---------------------------------------------------------------------------- build
 def build_kernel(folder: Path = HERE) -> Path:
     """Write the generated header and compile the kernel into folder/libfsr_kernel.so."""
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not compiler:
-        raise KernelBuildError("no C compiler (cc or gcc, or $CC) to build the plant's kernel")
     folder.mkdir(parents=True, exist_ok=True)
     (folder / HEADER).write_text(scalar_source())
     # kernel.c beside the header it includes: a compiler looks for a quoted include beside
@@ -158,20 +155,30 @@ def build_kernel(folder: Path = HERE) -> Path:
     source = folder / "kernel.c"
     if source.resolve() != (HERE / "kernel.c"):
         shutil.copyfile(HERE / "kernel.c", source)
-    target = folder / LIBRARY
-    partial = folder / f".{LIBRARY}.{os.getpid()}"
     # -funroll-loops: a fifth less time a step, the same bits (no operation is reordered);
     # -ffp-contract=off: a*b + c rounded as Python rounds it
-    command = [compiler, "-O2", "-funroll-loops", "-ffp-contract=off", "-fPIC", "-shared",
-               "-o", str(partial), str(source), "-lm"]
+    return compile_shared(source, folder / LIBRARY, ["-O2", "-funroll-loops", "-ffp-contract=off"],
+                          KernelBuildError, "the plant's kernel")
+
+
+def compile_shared(source: Path, target: Path, flags: list[str], error: type[Exception], what: str) -> Path:
+    """Compile the C file `source` into the shared library `target` with the machine's
+    compiler (`cc`, `gcc` or $CC) and `flags`; `error` (one line, naming `what`) when there is
+    no compiler or it fails. The library is written by rename: a process that has the old one
+    loaded keeps it."""
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not compiler:
+        raise error(f"no C compiler (cc or gcc, or $CC) to build {what}")
+    partial = target.parent / f".{target.name}.{os.getpid()}"
+    command = [compiler, *flags, "-fPIC", "-shared", "-o", str(partial), str(source), "-lm"]
     try:
         result = subprocess.run(command, capture_output=True, text=True, check=False)
-    except OSError as error:
-        raise KernelBuildError(f"the C compiler {compiler} could not be run: {error}") from error
+    except OSError as failure:
+        raise error(f"the C compiler {compiler} could not be run: {failure}") from failure
     if result.returncode != 0:
         partial.unlink(missing_ok=True)
-        raise KernelBuildError(f"{' '.join(command)} failed: {' '.join(result.stderr.split())}")
-    partial.replace(target)  # a new file: a process that has the old one loaded keeps it
+        raise error(f"{' '.join(command)} failed: {' '.join(result.stderr.split())}")
+    partial.replace(target)
     return target
 
 
