@@ -24,7 +24,9 @@ Without a binary (no C compiler) the FMU keeps pythonfmu's (renamed modules all 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
+import py_compile
 import re
 import shutil
 import subprocess
@@ -107,6 +109,7 @@ def install(fmu: Path, binary: bytes | None, source_dir: Path) -> None:
             data = renamed_imports(data.decode(), names).encode()
         rewritten["/".join(parts)] = data
     rewritten["resources/slavemodule.txt"] = names[script].encode()
+    rewritten.update(bytecode(rewritten))
     if binary is not None:
         host = f"fsr_fmi2_host_{digest}"
         rewritten[f"binaries/linux64/{identifier}.so"] = binary
@@ -117,6 +120,26 @@ def install(fmu: Path, binary: bytes | None, source_dir: Path) -> None:
         for name, data in rewritten.items():
             archive.writestr(name, data)
     partial.replace(fmu)
+
+
+def bytecode(entries: dict[str, bytes]) -> dict[str, bytes]:
+    """The compiled form of every Python file of the FMU's resources, as entries of its
+    __pycache__ folders: checked by nothing but their presence (unchecked-hash pycs, valid
+    whatever the times of the unpacked files), so that a host's first import of the FMU does
+    not compile its sources again at every run (about 0.1 s for the robot's four FMUs)."""
+    compiled = {}
+    with tempfile.TemporaryDirectory(prefix="fsr-pyc-") as folder:
+        root = Path(folder)
+        for name, data in entries.items():
+            if name.startswith("resources/") and name.endswith(".py"):
+                source = root / name
+                source.parent.mkdir(parents=True, exist_ok=True)
+                source.write_bytes(data)
+                target = Path(importlib.util.cache_from_source(str(source)))
+                py_compile.compile(str(source), cfile=str(target), doraise=True,
+                                   invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+                compiled[target.relative_to(root).as_posix()] = target.read_bytes()
+    return compiled
 
 
 def configuration(description: ElementTree.Element, module: str, host: str) -> str:
