@@ -2,11 +2,11 @@
 every step: {"times": [...], "instance.variable": [...]}. A subprocess of the interop tests, so
 that ecos's FMU loading stays out of the test process.
 
-usage: python ecos_run.py SSP STEPS STEP [--set instance.variable=VALUE ...] instance.variable ...
+usage: python ecos_run.py SSP STEPS STEP [--parameter-set NAME] [--integer NAME]... instance.variable ...
 
---set gives a parameter before initialization (Integer when VALUE is an integer literal);
-ecos's init applies one named ParameterSet, and our .ssv files have one name per component,
-so the test passes them this way. ecos needs libtbb loaded globally before it is imported.
+--parameter-set: the name of the ParameterSet ecos's init applies (one name for all
+components); --integer: a variable to read as an Integer. ecos needs libtbb loaded globally
+before it is imported.
 """
 import argparse
 import ctypes
@@ -26,19 +26,14 @@ def identifier(name: str) -> str:
 def main(arguments: argparse.Namespace) -> dict:
     EcosLib.set_log_level("warn")
     simulation = EcosSimulation(ssp_path=arguments.scenario, step_size=arguments.step)
-    for setting in arguments.set:
-        name, value = setting.split("=", 1)
-        if value.lstrip("-").isdigit():
-            simulation.set_integer(identifier(name), int(value))
-        else:
-            simulation.set_real(identifier(name), float(value))
-    simulation.init(0.0)
+    simulation.init(0.0, parameter_set=arguments.parameter_set)
     result = {"times": [], **{name: [] for name in arguments.names}}
     for _ in range(arguments.steps):
         simulation.step(1)
         result["times"].append(simulation.get_time())
         for name in arguments.names:
-            result[name].append(simulation.get_real(identifier(name)))
+            read = simulation.get_integer if name in arguments.integer else simulation.get_real
+            result[name].append(read(identifier(name)))
     simulation.terminate()
     return result
 
@@ -48,7 +43,9 @@ def _arguments() -> argparse.Namespace:
     parser.add_argument("scenario")
     parser.add_argument("steps", type=int)
     parser.add_argument("step", type=float)
-    parser.add_argument("--set", action="append", default=[], metavar="instance.variable=VALUE")
+    parser.add_argument("--parameter-set", help="the ParameterSet name ecos's init applies")
+    parser.add_argument("--integer", action="append", default=[], metavar="instance.variable",
+                        help="a name to read as an Integer; repeatable (it is also read when named)")
     parser.add_argument("names", nargs="+", metavar="instance.variable")
     return parser.parse_args()
 

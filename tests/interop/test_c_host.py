@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 from fmpy import simulate_fmu
 
+pytestmark = pytest.mark.slow  # FMU processes of other hosts, many of them
+
 FMUS = ("plant", "target", "tracker", "lqr")
 T = 1e-3
 STEPS = 20

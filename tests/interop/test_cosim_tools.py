@@ -2,9 +2,9 @@
 `master run --algorithm jacobi` (both tools step every FMU on the values of the last exchange):
 bursting.ssp (0.1 s at 2 ms) and docking_case2.ssp (3 ms at 1 ms), plant q equal to 1e-12.
 
-What the tools need that the packed SSPs do not carry is passed by hand: the step (neither
-tool reads the master's own step annotation; no OSP annotation is written), and for ecos every
-.ssv parameter (ecos's init applies one named ParameterSet; ours are named per component)."""
+Both take the archives as `master build` packs them: libcosim reads the step from the OSP
+annotation and applies the .ssv files itself; ecos is given the step (its Python API asks for
+one) and applies the one ParameterSet name every .ssv carries (`initialValues`) at init."""
 import csv
 import importlib.util
 import json
@@ -19,6 +19,8 @@ from lxml import etree
 
 from fsr_cosim.build import repository_root
 
+pytestmark = pytest.mark.slow  # FMU processes of other hosts, many of them
+
 pytest.importorskip("libcosimpy", reason="libcosimpy is a test extra (pip install -e '.[test]')")
 if importlib.util.find_spec("ecospy") is None:  # not imported here: it needs libtbb loaded first
     pytest.skip("ecospy is a test extra (pip install -e '.[test]')", allow_module_level=True)
@@ -27,6 +29,7 @@ HERE = Path(__file__).resolve().parent
 SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
 Q = [f"plant.q[{i}]" for i in range(1, 17)]
 SCENARIOS = {"bursting": (0.002, 50), "docking_case2": (0.001, 3)}  # T (s), steps
+PARAMETER_SET = "initialValues"  # the name of every .ssv ParameterSet (ssp/make_scenarios.py)
 ENVIRONMENT = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
 
 
@@ -77,21 +80,23 @@ def test_libcosim_and_ecos_agree_with_master_jacobi(scenario, archives, tmp_path
     assert parameters  # the scenario sets some: they must reach the FMUs in both tools
     integers = [name for name, value in parameters.items() if value.lstrip("-").isdigit()]
     libcosim = last_json([sys.executable, str(repository_root() / "tests" / "master" / "libcosim_run.py"),
-                          str(archive), str(steps), "--step-ns", str(round(step * 1e9)), *integers, *Q])
+                          str(archive), str(steps), *integers, *Q])
     assert libcosim["completed"]
     for name in integers:  # libcosim applies the .ssv files itself
         assert libcosim[name][0] == int(parameters[name]), name
     assert_equal_q(ours, [t / 1e9 for t in libcosim["times_ns"]], libcosim, "libcosim")
     ecos = last_json([sys.executable, str(HERE / "ecos_run.py"), str(archive), str(steps), str(step),
-                      *[f"--set={name}={value}" for name, value in parameters.items()], *Q])
+                      "--parameter-set", PARAMETER_SET, *[f"--integer={name}" for name in integers], *integers, *Q])
     assert len(ecos["times"]) == steps
+    for name in integers:  # ecos applied the ParameterSet
+        assert ecos[name][0] == int(parameters[name]), name
     assert_equal_q(ours, ecos["times"], ecos, "ecos")
 
 
 def test_ecos_runs_of_the_four_fmus_never_end_in_a_signal(archives):
     """With pythonfmu's binary about one such run in seven aborted at exit."""
     archive = archives["docking_case2"]
-    settings = [f"--set={name}={value}" for name, value in ssv_parameters(archive).items()]
     for _ in range(7):
-        ecos = last_json([sys.executable, str(HERE / "ecos_run.py"), str(archive), "1", "0.001", *settings, Q[0]])
+        ecos = last_json([sys.executable, str(HERE / "ecos_run.py"), str(archive), "1", "0.001",
+                          "--parameter-set", PARAMETER_SET, Q[0]])
         assert ecos["times"] == [0.001]

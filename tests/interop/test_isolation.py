@@ -18,6 +18,8 @@ from fmpy.fmi2 import FMU2Slave
 
 from fsr_cosim.build import Sources, build_fmus, repository_root
 
+pytestmark = pytest.mark.slow  # FMU processes of other hosts, many of them
+
 HERE = Path(__file__).resolve().parent
 SITE = sysconfig.get_paths()["purelib"]
 T = 1e-3

@@ -9,6 +9,8 @@ import math
 
 import pytest
 
+pytestmark = pytest.mark.slow  # FMU processes of other hosts, many of them
+
 T = 1e-3
 START = ["instantiate", "setup:0", "enter"]
 #: the calls that bring a new instance into each state
