@@ -1,5 +1,5 @@
-"""The ``master`` command line: run, validate and info, plus the subcommands of the installed
-extensions (master.extensions; this project's: build, report, map, findings).
+"""The ``master`` command line: run, validate, info and container, plus the subcommands of the
+installed extensions (master.extensions; this project's: build, report, map, sweep, findings).
 
 Exit codes: 0 the run reached its stop time (or the command succeeded); 2 bad input or usage;
 3 an FMU stopped the run (results kept); 4 an observer stopped the run (e.g. divergence
@@ -131,6 +131,17 @@ def _parser(extensions) -> argparse.ArgumentParser:
                                                   "what an FMU says of itself.")
     info_parser.add_argument("scenario", type=Path, help=".ssp archive, unpacked folder or .fmu")
     info_parser.set_defaults(handler=_info)
+    container_parser = commands.add_parser(
+        "container", parents=[common], help="a scenario as an fmucontainer description",
+        description="Write the scenario's FMUs and a JSON description for fmu-manipulation-toolbox's "
+                    "fmucontainer (its connections and the SSD's and .ssv parameter values), then build "
+                    "the container with: fmucontainer -container NAME.json -no-auto-link -no-auto-input "
+                    "-no-auto-output (run in OUT).")
+    add_scenario_options(container_parser)
+    container_parser.add_argument("--out", type=Path, required=True, help="output folder")
+    container_parser.add_argument("--output", action="append", default=[], metavar="INSTANCE.VARIABLE",
+                                  help="expose this variable as a container output; repeatable")
+    container_parser.set_defaults(handler=_container)
     for extension in extensions:
         if extension.add_commands:
             extension.add_commands(commands, common)
@@ -193,6 +204,15 @@ def _run(arguments: argparse.Namespace, extensions) -> int:
         return 128 + signal.Signals[outcome.signal].value
     return {COMPLETED: EXIT_OK, STOPPED_BY_FMU: EXIT_STOPPED_BY_FMU,
             STOPPED_BY_OBSERVER: EXIT_STOPPED_BY_OBSERVER}[outcome.status]
+
+
+def _container(arguments: argparse.Namespace) -> int:
+    from .container import write_container_folder
+    from .plan import prepare
+    with tempfile.TemporaryDirectory(prefix="master-") as workdir:
+        plan = prepare(arguments.scenario, Path(workdir), run_options(arguments))
+        print(write_container_folder(plan, arguments.out, tuple(arguments.output)))
+    return EXIT_OK
 
 
 def _validate(arguments: argparse.Namespace) -> int:

@@ -324,3 +324,19 @@ def test_csv_lines_write_every_number_as_repr_does():
     finite = np.isfinite(table).all(axis=1)
     assert np.array_equal(np.array([[float(x) for x in line.split(",")] for line in lines[:-1]])[finite],
                           table[finite])
+
+
+def test_a_container_description_lists_links_and_parameters_and_refuses_what_it_cannot_hold(kit, fmu_dir, tmp_path):
+    from master.container import container_description
+    scenario = (kit.Scenario().add("clock", "MtClock").add("gain", "MtGain", k=3.0)
+                .connect("clock.t", "gain.u"))
+    plan = prepare(scenario.write(tmp_path / "plain", fmu_dir), tmp_path / "w1", RunOptions())
+    document = container_description(plan, ("gain.y",))
+    assert document["fmu"] == ["MtClock.fmu", "MtGain.fmu"] and document["step_size"] == 0.1
+    assert document["link"] == [["MtClock.fmu", "t", "MtGain.fmu", "u"]]
+    assert document["start"] == [["MtGain.fmu", "k", "3.0"]] and document["output"] == [["MtGain.fmu", "y", "gain_y"]]
+    scaled = (kit.Scenario().add("clock", "MtClock").add("a", "MtGain").add("b", "MtGain")
+              .connect("clock.t", "a.u", factor=2.0).connect("clock.t", "b.u"))
+    plan = prepare(scaled.write(tmp_path / "scaled", fmu_dir), tmp_path / "w2", RunOptions())
+    with pytest.raises(SspError, match="serves another component too.*no linear transformation"):
+        container_description(plan)
