@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import flight
+from .flight import number_text
 from .figures import bursting_figure, read_run, run_figures
 from .runs import RunRequest, run_apart
 from .stability import DEFAULT_VARIANTS
@@ -82,37 +83,27 @@ def summary(out: Path, run: Run) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {"status": "missing"}
 
 
-def _number(value, digits=3) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, (int, float)):
-        return f"{value:.{digits}g}"
-    return str(value)
-
-
 def outcome(s: dict) -> str:
     """How the run ended, in words: completed, or what stopped it and when."""
     if s.get("status") == "completed":
-        return f"completed ({_number(s.get('time'))} s)"
+        return f"completed ({number_text(s.get('time'))} s)"
     divergence = s.get("metrics", {}).get("divergence", {})
     if divergence.get("detected"):
-        return f"diverged at {_number(divergence.get('time'))} s: {divergence.get('reason')}"
-    return f"{s.get('status')} at {_number(s.get('time'))} s: {s.get('message', '')}"
+        return f"diverged at {number_text(divergence.get('time'))} s: {divergence.get('reason')}"
+    return f"{s.get('status')} at {number_text(s.get('time'))} s: {s.get('message', '')}"
 
 
 def row(run: Run, s: dict) -> list[str]:
     m = s.get("metrics", {})
     tracking, tips, bursts = m.get("tracking", {}), m.get("tips", {}), m.get("bursts", {})
     at_1s, final = tracking.get("error_at_1s", {}), tracking.get("error_final", {})
-    return [f"`{run.name}`", run.what, outcome(s), _number(tracking.get("docked")),
-            _number(tracking.get("settling_time")),
-            f"{_number(at_1s.get('position'))} / {_number(at_1s.get('orientation'))}",
-            f"{_number(final.get('position'))} / {_number(final.get('orientation'))}",
-            " / ".join(_number(v) for v in tips.get("peak", [])) or "-",
-            " / ".join(_number(v) for v in tips.get("final", [])) or "-",
-            _number(bursts.get("total")), _number(s.get("wall_time_s"))]
+    return [f"`{run.name}`", run.what, outcome(s), number_text(tracking.get("docked")),
+            number_text(tracking.get("settling_time")),
+            f"{number_text(at_1s.get('position'))} / {number_text(at_1s.get('orientation'))}",
+            f"{number_text(final.get('position'))} / {number_text(final.get('orientation'))}",
+            " / ".join(number_text(v) for v in tips.get("peak", [])) or "-",
+            " / ".join(number_text(v) for v in tips.get("final", [])) or "-",
+            number_text(bursts.get("total")), number_text(s.get("wall_time_s"))]
 
 
 HEADER = ["run", "what", "outcome", "docked", "settling [s]", "error at 1 s [m / rad]",
@@ -167,7 +158,7 @@ def map_table(out: Path) -> str:
     for entry in data["variants"]:
         lo, hi = entry.get("largest_docking_T_s"), entry.get("smallest_failing_T_s")
         lines.append(f"| `{entry['variant']}` | {entry.get('description', '')} | "
-                     f"{_number(lo * 1e3 if lo else None, 4)} | {_number(hi * 1e3 if hi else None, 4)} | "
+                     f"{number_text(lo * 1e3 if lo else None, 4)} | {number_text(hi * 1e3 if hi else None, 4)} | "
                      f"{entry.get('failing_run') or '-'} | {entry.get('runs')} |")
     return "\n".join(lines)
 

@@ -96,7 +96,8 @@ def figure_paths(out: Path, studies: Sequence[Study] = STUDIES) -> dict[str, Pat
 
 
 # ---------------------------------------------------------------------- tables for docs/findings.md
-def _number(value, digits: int = 4) -> str:
+def number_text(value, digits: int = 3) -> str:
+    """A value for a table of docs/findings.md: "-" for none, yes/no, `digits` significant."""
     if value is None:
         return "-"
     if isinstance(value, bool):
@@ -115,7 +116,7 @@ def bisection_table(out: Path, rows: Sequence[tuple[str, str]], unit: str, scale
             lines.append(f"| {label} | (not run) | | | |")
             continue
         def shown(value):
-            return _number(None if value is None else value * scale)
+            return number_text(None if value is None else value * scale, 4)
         lines.append(f"| {label} | {shown(bracket['docking_edge'])} | {shown(bracket['failing_edge'])} | "
                      f"{bracket['failing_run'] or '-'} | {bracket['runs']} |")
     return "\n".join(lines)
@@ -130,9 +131,9 @@ def grid_table(out: Path, name: str, key: str) -> str:
              "|---|---|---|---|---|---|"]
     for line in document["lines"]:
         run, = line["runs"]
-        lines.append(f"| {line['values'][key]} | {run['outcome']} | {_number(run['docked'])} | "
-                     f"{_number(run['settling_time_s'])} | {_number(run['tip_peak_1_m'], 3)} / "
-                     f"{_number(run['tip_peak_2_m'], 3)} | {_number(run['wall_s'], 3)} |")
+        lines.append(f"| {line['values'][key]} | {run['outcome']} | {number_text(run['docked'], 4)} | "
+                     f"{number_text(run['settling_time_s'], 4)} | {number_text(run['tip_peak_1_m'], 3)} / "
+                     f"{number_text(run['tip_peak_2_m'], 3)} | {number_text(run['wall_s'], 3)} |")
     return "\n".join(lines)
 
 
@@ -142,9 +143,9 @@ def gain_hold_speed(out: Path) -> str:
     bracket = edges(read_study(out, "gain_hold"))
     if not bracket or bracket.get("wall_at_docking_edge_s") is None:
         return "(not run)"
-    return (f"stepping wall time {_number(bracket['wall_at_start_s'], 3)} s with the gains of every sample, "
-            f"{_number(bracket['wall_at_docking_edge_s'], 3)} s with the longest hold that docks "
-            f"({_number(bracket['docking_edge'])} s)")
+    return (f"stepping wall time {number_text(bracket['wall_at_start_s'], 3)} s with the gains of every sample, "
+            f"{number_text(bracket['wall_at_docking_edge_s'], 3)} s with the longest hold that docks "
+            f"({number_text(bracket['docking_edge'], 4)} s)")
 
 
 def tables(out: Path) -> dict[str, str]:

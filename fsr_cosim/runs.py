@@ -4,7 +4,6 @@ process of its own when asked (a pythonfmu FMU's library cannot be unloaded, so 
 must not share a process do not)."""
 from __future__ import annotations
 
-import json
 import multiprocessing
 import tempfile
 from collections.abc import Sequence
@@ -13,7 +12,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from master.api import SUMMARY_FILE, RunOptions, prepare, run_scenario
+from master.api import RunOptions, prepare, run_scenario
 from master.observers import CsvWriter, summary_document
 from master.plan import parse_coupling_option, parse_override
 
@@ -60,8 +59,9 @@ class RunRequest:
 
 
 def run_here(request: RunRequest) -> dict:
-    """Run `request` in this process with the study metrics; -> the summary document (as
-    summary.json, which is also written when request.out is set). MasterError on bad input."""
+    """Run `request` in this process with the study metrics; -> the summary document (the
+    content of summary.json, which is also written when request.out is set). MasterError on
+    bad input."""
     from .metrics import DockingDeadline, study_observers
     with tempfile.TemporaryDirectory(prefix="fsr-run-") as workdir:
         plan = prepare(request.scenario, Path(workdir), request.options())
@@ -72,8 +72,6 @@ def run_here(request: RunRequest) -> dict:
             observers.insert(0, CsvWriter(request.out / RESULTS_FILE, request.columns))
         with single_threaded_blas():
             outcome = run_scenario(plan, request.out, observers)
-    if request.out is not None:
-        return json.loads((request.out / SUMMARY_FILE).read_text(encoding="utf-8"))
     return summary_document(plan.description.name, plan.experiment, outcome, observers, plan.parameters)
 
 
