@@ -1,11 +1,12 @@
-"""The fixed-step co-simulation on FMPy's FMU2Slave.
+"""The fixed-step co-simulation of FMI 1.0, 2.0 and 3.0 co-simulation FMUs (master.fmi).
 
-Call sequence per instance: instantiate, setupExperiment(t0, t_n), set parameters,
-enterInitializationMode, initial exchange of outputs (in stepping order), exitInitialization,
-then for k = 0 .. n-1 the algorithm's step from t_k = t0 + k*T, then terminate, and
-freeInstance always, also after a failure. A call that returns Discard, Error or Fatal
-ends the run cleanly: the instances that may still be terminated are, all are freed, the
-observers see the outcome, and the FMU's own log messages are quoted in the message.
+Call sequence per instance: instantiate, setup(t0, t_n), set parameters, enter
+initialization, initial exchange of outputs (in stepping order), exit initialization, then
+for k = 0 .. n-1 the algorithm's step from t_k = t0 + k*T, then terminate, and free always,
+also after a failure (master.fmi maps these to each standard's calls). A call that returns
+Discard, Error or Fatal, or an FMI 3.0 step that asks to terminate, ends the run cleanly: the
+instances that may still be terminated are, all are freed, the observers see the outcome,
+and the FMU's own log messages are quoted in the message.
 
 SIGINT and SIGTERM during a run (in the main thread) are deferred: the handler only notes
 the signal, and the run stops at the end of the communication step under way, never inside
@@ -14,72 +15,30 @@ FMU code, with the status INTERRUPTED and the signal's name.
 from __future__ import annotations
 
 import ctypes
-import logging
 import signal
 import threading
 import time as clock
-from collections import defaultdict, deque
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
-                       fmi2Real, fmi2ValueReference)
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
 from .algorithms import Algorithm, algorithm_named
 from .errors import FmuStatusError
+from .fmi import FMU_LOGGER, STATUS_LABELS, FmuLog, open_binary, shared_fmu_log
+from .fmus import Variable
 from .observers import Observer
 from .outcome import (COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, FmuFailure,
                       Outcome)
 from .plan import RunPlan
 
-STATUS_LABELS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-FMU_LOGGER = logging.getLogger("master.fmu")
-FMU_LOGGER.addHandler(logging.NullHandler())  # run_scenario adds <out>/fmu.log
+__all__ = ["FMU_LOGGER", "run", "slots"]
 DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 DELAYED = "~"  # the prefix of a delayed copy's name in the value vector (never a variable name)
-
-
-class FmuLog:
-    """The logger callback of every instance: keeps what each FMU said since it was last
-    asked, and forwards it to the ``master.fmu`` Python logger."""
-
-    def __init__(self):
-        self._pending: dict[str, list[tuple[str, str]]] = defaultdict(list)
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
-        self.callbacks.freeMemory = defaultCallbacks.freeMemory
-        addLoggerProxy(ctypes.byref(self.callbacks))
-
-    def _log(self, _environment, instance: bytes, status: int, category: bytes, message: bytes) -> None:
-        name = (instance or b"?").decode("utf-8", "replace")
-        kind = (category or b"").decode("utf-8", "replace")
-        text = " ".join((message or b"").decode("utf-8", "replace").split())
-        label = STATUS_LABELS[status] if 0 <= status < len(STATUS_LABELS) else str(status)
-        FMU_LOGGER.log(logging.WARNING if status > 0 else logging.INFO, "%s [%s] %s", name, label, text)
-        if status > 0:
-            self._pending[name].append((kind, text))
-
-    def clear(self) -> None:
-        """Forget what earlier runs left."""
-        self._pending.clear()
-
-    def take(self, instance: str) -> tuple[tuple[str, str], ...]:
-        """The (category, message) of the warnings and errors `instance` logged since the
-        last take."""
-        return tuple(self._pending.pop(instance, []))
-
-
-@cache
-def shared_fmu_log() -> FmuLog:
-    """The one FmuLog of the process: the C callbacks it hands to the FMUs must outlive every
-    FMU library, which stays loaded until the process ends (see Instance.free)."""
-    return FmuLog()
 
 
 class Instance:
@@ -104,8 +63,7 @@ class Instance:
         self._delayed = np.array([slot_of.get(DELAYED + v, -1) for v in feeding], dtype=np.intp)
         self._fifo: deque[np.ndarray] | None = None
         try:
-            self._fmu = FMU2Slave(guid=fmu.guid, unzipDirectory=str(fmu.unzip_dir),
-                                  modelIdentifier=fmu.model_identifier, instanceName=name)
+            self._binary = open_binary(fmu, name)
         except Exception as error:  # ctypes' OSError, or FMPy's bare Exception for a missing function
             raise FmuStatusError(FmuFailure(name, "loading its binary", "Error", self.time,
                                             (("", str(error)),))) from error
@@ -125,42 +83,33 @@ class Instance:
 
     # ------------------------------------------------------------------ life cycle
     def instantiate(self) -> None:
-        self._call("fmi2Instantiate", self._instantiate)
+        self._call(self._binary.instantiate, self._log)
         self.state = "instantiated"
 
-    def _instantiate(self) -> None:
-        try:
-            self._fmu.instantiate(callbacks=self._log.callbacks, loggingOn=True)
-        except Exception as error:  # FMPy raises bare Exception when instantiation fails
-            raise FMICallException("fmi2Instantiate", 3) from error
-
     def setup(self, start_time: float, stop_time: float) -> None:
-        self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start_time, stop_time)
+        self._call(self._binary.setup, start_time, stop_time)
 
-    def set_parameter(self, value_reference: int, value_type: str, value) -> None:
-        setter = {"Real": self._fmu.setReal, "Integer": self._fmu.setInteger,
-                  "Boolean": self._fmu.setBoolean, "String": self._fmu.setString}[value_type]
-        converted = float(value) if value_type == "Real" else value
-        self._call(f"fmi2Set{value_type}", setter, [value_reference], [converted])
+    def set_parameter(self, variable: Variable, value) -> None:
+        self._call(self._binary.set_value, variable, value)
 
     def enter_initialization(self) -> None:
-        self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+        self._call(self._binary.enter_initialization)
 
     def exit_initialization(self) -> None:
-        self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+        self._call(self._binary.exit_initialization)
 
     def terminate(self) -> None:
-        self._call("fmi2Terminate", self._fmu.terminate)
+        self._call(self._binary.terminate)
         self.state = "terminated"
 
     def free(self) -> None:
-        """fmi2FreeInstance if it was instantiated and did not return Fatal (after which FMI 2.0
+        """Free the instance if it was instantiated and did not return Fatal (after which FMI
         allows no call, and pythonfmu crashes on one). The shared library stays loaded: a Python
         FMU (pythonfmu) leaves objects whose code lives in it for the garbage collector, and
         unloading it under them crashes the process."""
         if self.state not in ("created", "fatal"):
             started = clock.perf_counter_ns()
-            self._fmu.fmi2FreeInstance(self._fmu.component)
+            self._binary.free()
             self.fmu_ns += clock.perf_counter_ns() - started
 
     # ------------------------------------------------------------------ coupling
@@ -189,35 +138,36 @@ class Instance:
             if self._transformed:
                 self._input_values *= self._factors
                 self._input_values += self._offsets
-            self._call("fmi2SetReal", self._fmu.fmi2SetReal, self._fmu.component, self._input_vrs,
-                       len(self._sources), self._input_pointer)
+            self._call(self._binary.set_reals, self._input_vrs, len(self._sources), self._input_pointer)
 
     def do_step(self, time: float, step_size: float) -> None:
         """doStep from `time` over the base `step_size` (s), or over M base steps with rate M
         (plan_step); nothing on the base steps in between."""
         if self._due:
             self.time = time
-            self._call("fmi2DoStep", self._fmu.fmi2DoStep, self._fmu.component, time,
-                       self._macro_step if self._rate > 1 else step_size, 1)
+            if self._call(self._binary.do_step, time, self._macro_step if self._rate > 1 else step_size):
+                raise FmuStatusError(FmuFailure(self.name, "fmi3DoStep", "terminateSimulation", time,
+                                                self._log.take(self.name)))
 
     def read(self, values: np.ndarray) -> None:
         count = self._slots.stop - self._slots.start
         if count and self._due:
-            self._call("fmi2GetReal", self._fmu.fmi2GetReal, self._fmu.component, self._read_vrs,
-                       count, self._read_pointer)
+            self._call(self._binary.get_reals, self._read_vrs, count, self._read_pointer)
             values[self._slots] = self._read_values
         if self._fifo is not None:
             self._fifo.append(values[self._feeding].copy())
             values[self._delayed] = self._fifo.popleft()
 
-    def _call(self, call: str, function: Callable, *arguments) -> None:
+    def _call(self, function: Callable, *arguments):
+        """function(*arguments), timed; a failing FMI call becomes an FmuStatusError naming
+        the standard's function."""
         started = clock.perf_counter_ns()
         try:
-            function(*arguments)
+            return function(*arguments)
         except FMICallException as error:
             self.state = {3: "failed", 4: "fatal"}.get(error.status, self.state)
             label = STATUS_LABELS[error.status] if 0 <= error.status < len(STATUS_LABELS) else str(error.status)
-            raise FmuStatusError(FmuFailure(self.name, call, label, self.time,
+            raise FmuStatusError(FmuFailure(self.name, error.function, label, self.time,
                                             self._log.take(self.name))) from error
         finally:
             self.fmu_ns += clock.perf_counter_ns() - started
@@ -364,7 +314,7 @@ def _initialize(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], 
         instance.setup(plan.experiment.start_time, end_time)
     for parameter in plan.parameters:
         variable = plan.fmus[parameter.component].variables[parameter.name]
-        by_name[parameter.component].set_parameter(variable.value_reference, variable.type, parameter.value)
+        by_name[parameter.component].set_parameter(variable, parameter.value)
     for instance in instances:
         instance.enter_initialization()
     for instance in instances:

@@ -15,12 +15,15 @@ from pathlib import Path
 from .algorithms import ALGORITHMS, AlgebraicLoopError, Edge, algorithm_named
 from .description import Connection, CouplingOption, Parameter, SystemDescription
 from .errors import Problem, SspError
-from .fmus import FmuInterface, Variable, load_fmu
+from .fmus import INTEGER_RANGES, FmuInterface, Variable, load_fmu
 from .ssp import open_scenario, parse_value, read_system, read_system_leniently
 
 DEFAULT_ALGORITHM = "gauss-seidel"
 CAUSALITY_OF_KIND = {"input": "input", "output": "output", "parameter": "parameter",
                      "calculatedParameter": "calculatedParameter"}
+SETTABLE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+# which SSV value types may be given to a variable of each type class (an integer is a real)
+ACCEPTED_VALUES = {"Real": ("Real", "Integer"), "Enumeration": ("Integer",)}
 
 
 @dataclass(frozen=True)
@@ -185,7 +188,14 @@ def _connector_problems(component, fmu: FmuInterface) -> list[Problem]:
         if connector.type is not None and connector.type != variable.type:
             problems.append(Problem(connector.location, f"{component.name}.{connector.name}: connector "
                                     f"type {connector.type} but the FMU says {variable.type}"))
+        if variable.dimensions:
+            problems.append(Problem(connector.location, _array_text(component.name, variable)))
     return problems
+
+
+def _array_text(component: str, variable: Variable) -> str:
+    return (f"{component}.{variable.name} is an array ({variable.fmi_type}"
+            f"[{', '.join(variable.dimensions)}]): FMI 3.0 arrays are not supported, only scalars")
 
 
 def _couplings(description: SystemDescription, fmus: dict[str, FmuInterface],
@@ -200,9 +210,11 @@ def _couplings(description: SystemDescription, fmus: dict[str, FmuInterface],
         end = _connection_end(description, fmus, connection, "end", "input", problems)
         if start is None or end is None:
             continue
-        if start.type != "Real" or end.type != "Real":
-            problems.append(Problem(connection.location, f"{connection.start} -> {connection.end}: only "
-                                    f"Real connections are supported (found {start.type} -> {end.type})"))
+        if not (start.is_real_scalar and end.is_real_scalar):
+            if not (start.dimensions or end.dimensions):  # arrays: reported with their connector
+                problems.append(Problem(connection.location, f"{connection.start} -> {connection.end}: only "
+                                        "connections of 64-bit Real scalars are supported (found "
+                                        f"{start.fmi_type} -> {end.fmi_type})"))
             continue
         source = fmus[connection.start_element]
         couplings.append(Coupling(connection=connection, start=start, end=end,
@@ -243,16 +255,21 @@ def _parameters(description: SystemDescription, fmus: dict[str, FmuInterface],
         if _is_settable_parameter(description, fmus, parameter.component, parameter.name,
                               parameter.location, problems):
             variable = fmus[parameter.component].variables[parameter.name]
-            if parameter.type != variable.type and not (parameter.type == "Integer" and variable.type == "Real"):
+            if parameter.type not in ACCEPTED_VALUES.get(variable.type, (variable.type,)):
                 problems.append(Problem(parameter.location, f"{parameter.component}.{parameter.name} is "
-                                        f"{variable.type}, the value is {parameter.type}"))
+                                        f"{variable.fmi_type}, the value is {parameter.type}"))
+            elif variable.fmi_type in INTEGER_RANGES and parameter.type == "Integer":
+                try:
+                    _check_range(variable, parameter.value)
+                except ValueError as error:
+                    problems.append(Problem(parameter.location, f"{parameter.component}.{parameter.name}: {error}"))
             checked[parameter.component, parameter.name] = parameter
     for override in overrides:
         location = f"--set {override.component}.{override.name}"
         if _is_settable_parameter(description, fmus, override.component, override.name, location, problems):
             variable = fmus[override.component].variables[override.name]
             try:
-                value = parse_value(variable.type, override.text)
+                value = parse_value(variable.type, override.text, INTEGER_RANGES.get(variable.fmi_type))
             except ValueError as error:
                 problems.append(Problem(location, str(error)))
                 continue
@@ -278,7 +295,21 @@ def _is_settable_parameter(description, fmus, component: str, name: str, locatio
         problems.append(Problem(location, f"{component}.{name} is {variable.causality} "
                                 f"({variable.variability}), not a parameter that can be set"))
         return False
+    if variable.dimensions:
+        problems.append(Problem(location, _array_text(component, variable)))
+        return False
+    if variable.type not in SETTABLE_TYPES:
+        problems.append(Problem(location, f"{component}.{name} is {variable.fmi_type}: parameters of "
+                                f"type {variable.fmi_type} are not supported"))
+        return False
     return True
+
+
+def _check_range(variable: Variable, value: int) -> None:
+    """ValueError unless `value` fits the variable's integer type."""
+    low, high = INTEGER_RANGES[variable.fmi_type]
+    if not low <= value <= high:
+        raise ValueError(f"{value!r} is outside the range of {variable.fmi_type} [{low}, {high}]")
 
 
 def _experiment(description: SystemDescription, options: RunOptions,
@@ -349,12 +380,20 @@ def _order(description: SystemDescription, fmus: dict[str, FmuInterface],
     try:
         return algorithm_named(experiment.algorithm).order(names, edges)
     except AlgebraicLoopError as error:
-        problems.append(Problem("connections", f"{error}; use --algorithm jacobi or break the loop"))
+        silent = [name for name in dict.fromkeys(error.cycle) if _declares_no_dependencies(name, couplings)]
+        said = (f"; {', '.join(silent)} declare{'s' if len(silent) == 1 else ''} no output dependencies, "
+                "which FMI reads as depending on every input" if silent else "")
+        problems.append(Problem("connections", f"{error}{said}; use --algorithm jacobi or break the loop"))
         return tuple(names)
+
+
+def _declares_no_dependencies(instance: str, couplings: tuple[Coupling, ...]) -> bool:
+    """Whether an output of `instance` that feeds a connection says nothing of its dependencies."""
+    return any(not c.start.declares_dependencies for c in couplings if c.connection.start_element == instance)
 
 
 def _recorded_variables(fmu: FmuInterface) -> tuple[Variable, ...]:
     """The Real outputs and inputs of an FMU, outputs first, in value-reference order."""
-    reals = sorted((v for v in fmu.variables.values() if v.type == "Real"),
+    reals = sorted((v for v in fmu.variables.values() if v.is_real_scalar),
                    key=lambda v: v.value_reference)
     return tuple(v for causality in ("output", "input") for v in reals if v.causality == causality)

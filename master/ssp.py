@@ -331,9 +331,10 @@ class _SsdReader:
         return tuple(found["delay"]), tuple(found["rate"])
 
 
-def parse_value(value_type: str, text: str) -> ParameterValue:
+def parse_value(value_type: str, text: str,
+                integer_range: tuple[int, int] | None = None) -> ParameterValue:
     """Convert `text` to the Python value of an FMI/SSV `value_type`; ValueError if it is not one
-    (Real values must be finite)."""
+    (Real values must be finite; integers within `integer_range`, default FMI 2.0's 32 bits)."""
     if value_type == "Real":
         try:
             value = float(text)
@@ -347,8 +348,9 @@ def parse_value(value_type: str, text: str) -> ParameterValue:
             value = int(text)
         except ValueError:
             raise ValueError(f"{text!r} is not an integer") from None
-        if not INTEGER_MIN <= value <= INTEGER_MAX:
-            raise ValueError(f"{text!r} is outside the 32-bit range of an FMI 2.0 Integer")
+        low, high = integer_range or (INTEGER_MIN, INTEGER_MAX)
+        if not low <= value <= high:
+            raise ValueError(f"{text!r} is outside the range [{low}, {high}]")
         return value
     if value_type == "Boolean":
         if text.strip().lower() not in ("true", "false", "1", "0"):

@@ -377,10 +377,14 @@ CASES = {
     "model description with an unknown encoding": Case(
         _model_description(lambda text: text.replace('encoding="UTF-8"', 'encoding="NaNUTF-8"', 1)), [],
         r"resources/MtGain\.fmu!modelDescription\.xml:1: declares encoding 'NaNUTF-8'", MODEL),
-    "model description of FMI 3.0": Case(
+    "model description of FMI 4.0": Case(
+        _model_description(lambda text: text.replace('fmiVersion="2.0"', 'fmiVersion="4.0"', 1)), [],
+        r"resources/MtGain\.fmu!modelDescription\.xml:2: <fmiModelDescription fmiVersion='4\.0'>: not an FMI "
+        r"1\.0, 2\.0, 3\.0 model description", MODEL),
+    "FMI 2.0 model description labelled 3.0": Case(
         _model_description(lambda text: text.replace('fmiVersion="2.0"', 'fmiVersion="3.0"', 1)), [],
-        r"resources/MtGain\.fmu!modelDescription\.xml:2: <fmiModelDescription fmiVersion='3\.0'>: not an FMI 2\.0 "
-        r"model description", MODEL),
+        r"resources/MtGain\.fmu!modelDescription\.xml:2: ERROR \(line 2, column 0\): Element 'fmiModelDescription'",
+        MODEL),
     "model description against its schema": Case(
         _model_description(lambda text: re.sub(r'valueReference="\d+"', 'valueReference="abc"', text, count=1)), [],
         r"resources/MtGain\.fmu!modelDescription\.xml:\d+: ERROR \(line \d+, column \d+\): .*'abc' is not a valid "
@@ -403,7 +407,7 @@ CASES = {
     "set bad shape": Case(_scenario_case(_chain), ["--set", "k=1"], r"--set k=1: expected INSTANCE\.PARAM=VALUE",
                           "--set k=1"),
     "set an integer beyond 32 bits": Case(_scenario_case(_faulty), ["--set", "faulty.mode=99999999999"],
-                                          r"--set faulty\.mode: '99999999999' is outside the 32-bit range",
+                                          r"--set faulty\.mode: '99999999999' is outside the range \[-2147483648, 2147483647\]",
                                           "--set faulty.mode"),
     "zero step in ssp": Case(_scenario_case(lambda kit: _chain(kit).__class__(**{**vars(_chain(kit)), "step": 0.0})),
                              [], r"SystemStructure\.ssd:\d+: stepSize 0\.0 must be > 0", SSD),

@@ -149,7 +149,7 @@ def test_error_status_stops_the_run(kit, fmu_dir, tmp_path, monkeypatch):
     def error_at_half(instance, time, step_size):
         if instance.name == "faulty" and time >= 0.5:
             instance.time = time
-            return instance._call("fmi2DoStep", _raise_error_status)
+            return instance._call(_raise_error_status)
         return original(instance, time, step_size)
 
     monkeypatch.setattr(master.engine.Instance, "do_step", error_at_half)
