@@ -3,7 +3,8 @@ and a JSON file listing them, their connections (`link`) and the parameter value
 and .ssv files (`start`), which fmucontainer's own SSP reader does not apply.
 
 The container identifies an embedded FMU by its file name: each component needs a file of its
-own, and it has no linear transformation of a connection; both are refused with the place.
+own, and it has no linear transformation of a connection; it embeds FMI 2.0 and 3.0 FMUs, not
+FMI 1.0 ones. Each is refused with the place.
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ def container_description(plan: RunPlan, outputs: tuple[str, ...] = ()) -> dict:
     problems += [Problem(c.connection.location, f"{c.connection.start} -> {c.connection.end}: a container "
                                                 "takes no linear transformation")
                  for c in plan.couplings if (c.connection.factor, c.connection.offset) != (1.0, 0.0)]
+    problems += [Problem(c.location, f"{c.name}: an FMI 1.0 FMU (a container embeds FMI 2.0 and 3.0 FMUs)")
+                 for c in plan.description.components if plan.fmus[c.name].fmi_version == "1.0"]
     if problems:
         raise SspError(problems)
     links = [[files[c.connection.start_element], c.connection.start_connector,

@@ -171,13 +171,14 @@ def _output_dependencies(model, root) -> dict[str, list[str] | None]:
 
 def fmu_identity(fmu_path: Path, source: str, destination: Path) -> list[str]:
     """Which FMU this is, as "key: value" lines from its modelDescription.xml: model name,
-    FMI version, version, generation tool, GUID, and each vendor annotation's tool with the
-    attributes of its elements (a build digest, for example)."""
+    FMI version, version, generation tool, GUID (FMI 3.0: instantiation token), and each vendor
+    annotation's tool with the attributes of its elements (a build digest, for example)."""
     unpack_archive(fmu_path, destination, shown_as=source)
     root = read_xml(destination / MODEL_DESCRIPTION, f"{source}!{MODEL_DESCRIPTION}")
     lines = [f"{key}: {root.get(attribute)}" for key, attribute in (
         ("model", "modelName"), ("FMI", "fmiVersion"), ("version", "version"),
-        ("generation tool", "generationTool"), ("GUID", "guid")) if root.get(attribute) is not None]
+        ("generation tool", "generationTool"), ("GUID", "guid"), ("instantiation token", "instantiationToken"))
+        if root.get(attribute) is not None]
     for tool in root.iterfind("VendorAnnotations/Tool"):
         details = ", ".join(f"{element.tag} {key}={value}" for element in tool for key, value in element.attrib.items())
         lines.append(f"annotation {tool.get('name')}: {details or '(no attributes)'}")
