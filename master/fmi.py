@@ -28,7 +28,8 @@ from abc import ABC, abstractmethod
 from collections import defaultdict
 from functools import cache, cached_property
 
-from fmpy.fmi1 import FMICallException, FMU1Slave, fmi1CallbackFunctions, fmi1CallbackLoggerTYPE
+from fmpy.fmi1 import (FMICallException, FMU1Slave, fmi1CallbackFunctions, fmi1CallbackLoggerTYPE,
+                       fmi1Status)
 from fmpy.fmi1 import defaultCallbacks as fmi1_default_callbacks
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3LogMessageCallback
@@ -149,6 +150,15 @@ class Binary(ABC):
 
 
 class Fmi1Binary(Binary):
+    # FMPy 0.3.32 declares these as returning a string: a failing status would be read as a
+    # pointer (and crash the process); they return fmiStatus
+    STATUS_FUNCTIONS = ("fmi1InitializeSlave", "fmi1DoStep")
+
+    def __init__(self, slave):
+        super().__init__(slave)
+        for name in self.STATUS_FUNCTIONS:
+            slave._functions[name].restype = fmi1Status
+
     def instantiate(self, log: FmuLog) -> None:
         self._slave.instantiate(functions=log.fmi1_callbacks, loggingOn=True)
         if not self._slave.component:  # FMPy does not check what fmiInstantiateSlave returned
