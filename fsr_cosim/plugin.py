@@ -160,7 +160,7 @@ def _sweep(arguments: argparse.Namespace) -> int:
     bisect = parse_bisect(arguments.bisect, arguments.tolerance, arguments.grid) if arguments.bisect else None
     base = RunRequest(arguments.scenario.resolve(), step=arguments.step, stop=arguments.stop,
                       algorithm=arguments.algorithm, sets=tuple(arguments.overrides),
-                      delays=tuple(arguments.delay), rates=tuple(arguments.rate))
+                      delays=tuple(arguments.delay), rates=tuple(arguments.rate), variant=arguments.variant)
     out = arguments.out or Path("results") / f"sweep_{arguments.scenario.stem}"
     lines = sweep(base, vary, bisect, out, arguments.workers, arguments.scheduler, progress=not arguments.quiet)
     for line in lines:

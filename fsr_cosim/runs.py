@@ -33,7 +33,7 @@ def single_threaded_blas():
 @dataclass(frozen=True)
 class RunRequest:
     """One run: the scenario (.ssp or folder), the options as on the command line (None:
-    the scenario's), --set texts INSTANCE.PARAM=VALUE, --delay and --rate texts INSTANCE=N,
+    the scenario's; `variant` as --variant), --set texts INSTANCE.PARAM=VALUE, --delay and --rate texts INSTANCE=N,
     the output folder with the CSV
     columns to write (patterns as --output; None: no CSV) or None for no files at all,
     whether the run has the study metrics (which stop a diverging run), and whether it stops
@@ -44,6 +44,7 @@ class RunRequest:
     stop: float | None = None
     algorithm: str | None = None
     sets: tuple[str, ...] = ()
+    variant: str | None = None
     delays: tuple[str, ...] = ()
     rates: tuple[str, ...] = ()
     out: Path | None = None
@@ -55,7 +56,8 @@ class RunRequest:
         return RunOptions(step_size=self.step, stop_time=self.stop, algorithm=self.algorithm,
                           overrides=tuple(parse_override(text) for text in self.sets),
                           delays=tuple(parse_coupling_option("--delay", text) for text in self.delays),
-                          rates=tuple(parse_coupling_option("--rate", text) for text in self.rates))
+                          rates=tuple(parse_coupling_option("--rate", text) for text in self.rates),
+                          variant=self.variant)
 
 
 def run_here(request: RunRequest) -> dict:
@@ -72,7 +74,8 @@ def run_here(request: RunRequest) -> dict:
             observers.insert(0, CsvWriter(request.out / RESULTS_FILE, request.columns))
         with single_threaded_blas():
             outcome = run_scenario(plan, request.out, observers)
-    return summary_document(plan.description.name, plan.experiment, outcome, observers, plan.parameters)
+    return summary_document(plan.description.name, plan.experiment, outcome, observers, plan.parameters,
+                            variant=plan.description.variant)
 
 
 def run_apart(requests: Sequence[RunRequest], jobs: int = 1) -> list[dict]:

@@ -361,7 +361,8 @@ def write_sweep(lines: Sequence[Line], keys: Sequence[str], bisect: BisectSpec |
 
 def _request_dict(request: RunRequest) -> dict:
     return {"step": request.step, "stop": request.stop, "algorithm": request.algorithm,
-            "sets": list(request.sets), "delays": list(request.delays), "rates": list(request.rates)}
+            "sets": list(request.sets), "delays": list(request.delays), "rates": list(request.rates),
+            "variant": request.variant}
 
 
 def _plot(lines: Sequence[Line], keys: Sequence[str], bisect: BisectSpec | None, title: str, path: Path) -> None:

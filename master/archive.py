@@ -4,13 +4,16 @@ Rejected: entries with absolute paths, drive letters, backslashes or ``..`` comp
 symbolic links, encrypted entries, compression methods other than stored and deflated, more
 entries or more bytes than the limits, entries whose compression ratio marks a zip bomb, and
 entries that inflate beyond their declared size or whose data is damaged. Nothing is written
-outside `destination`.
+outside `destination`. `unpack_archive` writes every entry; `CheckedArchive` makes the same
+checks of every entry and then writes only the entries asked for (a scenario's: the chosen SSD
+and the files it references).
 """
 from __future__ import annotations
 
 import stat
 import zipfile
 import zlib
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -40,21 +43,88 @@ def unpack_archive(archive: Path, destination: Path, limits: ArchiveLimits = DEF
     name it `shown_as` (default: its file name).
 
     Raises SspError listing every unsafe entry, before anything is written."""
-    name = shown_as or archive.name
-    try:
-        with zipfile.ZipFile(archive) as zipped:
-            entries = zipped.infolist()
-            problems = archive_problems(name, entries, limits)
+    with CheckedArchive(archive, destination, limits, shown_as) as checked:
+        destination.mkdir(parents=True, exist_ok=True)
+        for name in checked.names:
+            checked.extract(name)
+    return destination
+
+
+class CheckedArchive:
+    """An archive whose entries all passed `archive_problems` and whose local headers all
+    read (SspError listing every unsafe entry otherwise, before anything is written), from
+    which single entries are then extracted on demand into `destination` (a context manager:
+    the archive stays open until the block ends).
+
+    `names` are the file entries' names, normalized (``a/./b`` as ``a/b``), in archive order."""
+
+    def __init__(self, archive: Path, destination: Path, limits: ArchiveLimits = DEFAULT_LIMITS,
+                 shown_as: str | None = None):
+        self.shown = shown_as or archive.name
+        self.destination = destination
+        self._extracted: dict[str, Path] = {}
+        with _readable(self.shown):
+            self._zipped = zipfile.ZipFile(archive)
+        try:
+            entries = self._zipped.infolist()
+            problems = archive_problems(self.shown, entries, limits)
             if problems:
                 raise SspError(problems)
-            destination.mkdir(parents=True, exist_ok=True)
             for entry in entries:
-                if not entry.is_dir():
-                    _extract_entry(zipped, entry, destination, name)
+                _check_header(self._zipped, entry, self.shown)
+        except BaseException:
+            self._zipped.close()
+            raise
+        self._entries = {PurePosixPath(entry.filename).as_posix(): entry
+                         for entry in entries if not entry.is_dir()}
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self._entries)
+
+    def extract(self, name: str) -> Path:
+        """The file of entry `name` (one of `names`), written into destination at the first
+        call (refusing more bytes than the entry declares); KeyError for another name."""
+        if name not in self._extracted:
+            entry = self._entries[name]
+            with _readable(self.shown):
+                self._extracted[name] = _extract_entry(self._zipped, entry, self.destination, self.shown)
+        return self._extracted[name]
+
+    @property
+    def extracted(self) -> tuple[str, ...]:
+        """The names extracted so far."""
+        return tuple(self._extracted)
+
+    def close(self) -> None:
+        self._zipped.close()
+
+    def __enter__(self) -> "CheckedArchive":
+        return self
+
+    def __exit__(self, *exception) -> None:
+        self.close()
+
+
+@contextmanager
+def _readable(name: str):
+    """zipfile's errors for an archive it cannot read as one SspError naming it."""
+    try:
+        yield
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError,
             UnicodeDecodeError) as error:  # the last: an entry name flagged UTF-8 that is not
         raise SspError([Problem(name, f"not a readable zip archive ({error})")]) from error
-    return destination
+
+
+def _check_header(zipped: zipfile.ZipFile, entry: zipfile.ZipInfo, archive_name: str) -> None:
+    """Read the local header of `entry` (its name as the central directory has it, its flags)
+    without its data, so that an archive with an entry nobody extracts is refused as one
+    whose every entry is extracted."""
+    try:
+        zipped.open(entry).close()
+    except (zipfile.BadZipFile, EOFError, NotImplementedError, UnicodeDecodeError, OSError) as error:
+        raise SspError([Problem(f"{archive_name}!{entry.filename}",
+                                f"cannot be unpacked ({getattr(error, 'strerror', None) or error})")]) from error
 
 
 def archive_problems(name: str, entries: list[zipfile.ZipInfo], limits: ArchiveLimits) -> list[Problem]:
@@ -96,8 +166,8 @@ def _entry_problems(entry: zipfile.ZipInfo, limits: ArchiveLimits) -> list[str]:
 
 
 def _extract_entry(zipped: zipfile.ZipFile, entry: zipfile.ZipInfo, destination: Path,
-                   archive_name: str) -> None:
-    """Copy one checked entry, refusing to write more bytes than it declares."""
+                   archive_name: str) -> Path:
+    """Copy one checked entry, refusing to write more bytes than it declares; -> its file."""
     target = destination.joinpath(*PurePosixPath(entry.filename).parts)
     location = f"{archive_name}!{entry.filename}"
     written = 0
@@ -115,3 +185,4 @@ def _extract_entry(zipped: zipfile.ZipFile, entry: zipfile.ZipInfo, destination:
         raise SspError([Problem(location, f"cannot be unpacked ({error})")]) from error
     except OSError as error:
         raise SspError([Problem(location, f"cannot be unpacked ({error.strerror or error})")]) from error
+    return target

@@ -108,7 +108,8 @@ def _parser(extensions) -> argparse.ArgumentParser:
     run_parser = commands.add_parser("run", parents=[common], help="run a scenario",
                                      description="Run an SSP scenario (.ssp archive or unpacked folder).")
     add_scenario_options(run_parser)
-    run_parser.add_argument("--out", type=Path, help="output folder (default results/<scenario>)")
+    run_parser.add_argument("--out", type=Path, help="output folder (default results/<scenario>, for a "
+                                                      "variant results/<scenario>-<variant>)")
     run_parser.add_argument("--output", action="append", default=[], metavar="PATTERN",
                             help="CSV column(s) instance.variable, * and ? as wildcards; repeatable "
                                  "(default: every Real output and input)")
@@ -130,6 +131,7 @@ def _parser(extensions) -> argparse.ArgumentParser:
                                                   "and build), connections, parameters and experiment, or "
                                                   "what an FMU says of itself.")
     info_parser.add_argument("scenario", type=Path, help=".ssp archive, unpacked folder or .fmu")
+    add_variant_option(info_parser)
     info_parser.set_defaults(handler=_info)
     container_parser = commands.add_parser(
         "container", parents=[common], help="a scenario as an fmucontainer description",
@@ -149,8 +151,10 @@ def _parser(extensions) -> argparse.ArgumentParser:
 
 
 def add_scenario_options(parser: argparse.ArgumentParser) -> None:
-    """The options that choose how a scenario runs: step, stop, algorithm, --set."""
+    """The options that choose how a scenario runs: variant, step, stop, algorithm, --set,
+    --delay, --rate."""
     parser.add_argument("scenario", type=Path, help=".ssp archive or unpacked folder")
+    add_variant_option(parser)
     parser.add_argument("--step", type=float, help="communication step T (s); default from the SSP")
     parser.add_argument("--stop", type=float, help="stop time (s); default DefaultExperiment stopTime")
     from .algorithms import ALGORITHMS
@@ -164,6 +168,13 @@ def add_scenario_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", action="append", default=[], metavar="INSTANCE=M",
                         help="INSTANCE steps every M-th step with step M*T, its outputs held in "
                              "between (multi-rate); repeatable")
+
+
+def add_variant_option(parser: argparse.ArgumentParser) -> None:
+    """--variant NAME: which SSD of the scenario's root to read."""
+    parser.add_argument("--variant", metavar="NAME",
+                        help="read this .ssd file of the scenario's root (file name or stem) instead of "
+                             "SystemStructure.ssd (SSP variants; `master info` lists them)")
 
 
 def positive_int(text: str) -> int:
@@ -180,7 +191,8 @@ def run_options(arguments: argparse.Namespace):
     return RunOptions(step_size=arguments.step, stop_time=arguments.stop, algorithm=arguments.algorithm,
                       overrides=tuple(parse_override(text) for text in arguments.overrides),
                       delays=tuple(parse_coupling_option("--delay", text) for text in arguments.delay),
-                      rates=tuple(parse_coupling_option("--rate", text) for text in arguments.rate))
+                      rates=tuple(parse_coupling_option("--rate", text) for text in arguments.rate),
+                      variant=arguments.variant)
 
 
 def _run(arguments: argparse.Namespace, extensions) -> int:
@@ -191,13 +203,13 @@ def _run(arguments: argparse.Namespace, extensions) -> int:
     from .plan import prepare
     with tempfile.TemporaryDirectory(prefix="master-") as workdir:
         plan = prepare(arguments.scenario, Path(workdir), run_options(arguments))
-        out = arguments.out or Path("results") / plan.description.name
+        out = arguments.out or Path("results") / plan.description.run_name
         observers = [CsvWriter(out / RESULTS_FILE, arguments.output, arguments.every),
                      Progress(quiet=arguments.quiet), *run_observers(plan, extensions)]
         if arguments.plot:
             observers.append(PlotWriter(out, arguments.plot, arguments.every))
         outcome = run_scenario(plan, out, observers)
-    print(f"{plan.description.name}: {outcome.status}: {outcome.message} -> {out}")
+    print(f"{plan.description.run_name}: {outcome.status}: {outcome.message} -> {out}")
     if outcome.status != COMPLETED:
         print(f"master: {outcome.message}", file=sys.stderr)
     if outcome.status == INTERRUPTED:
@@ -225,23 +237,30 @@ def _validate(arguments: argparse.Namespace) -> int:
             for problem in error.problems:
                 print(problem)
             raise
-    experiment = plan.experiment
-    print(f"{plan.description.name}: valid; {len(plan.order)} components, {len(plan.couplings)} "
+    experiment, description = plan.experiment, plan.description
+    for note in description.notes:
+        print(f"note: {note}")
+    print(f"{description.name}: valid; {len(plan.order)} components, {len(plan.couplings)} "
           f"connections, {experiment.steps} steps of {experiment.step_size} s with "
           f"{experiment.algorithm} in the order {' -> '.join(plan.order)}")
+    print(printable(f"variant: {description.variant}"))
+    print(f"algorithm: {experiment.algorithm} ({experiment.algorithm_reason})")
     return EXIT_OK
 
 
 def _info(arguments: argparse.Namespace) -> int:
     from .fmus import fmu_identity
-    from .plan import read_scenario
+    from .plan import algorithm_choice, read_scenario
     with tempfile.TemporaryDirectory(prefix="master-") as workdir:
         if arguments.scenario.suffix == ".fmu" and arguments.scenario.is_file():
             for line in fmu_identity(arguments.scenario, arguments.scenario.name, Path(workdir)):
                 print(line)
             return EXIT_OK
-        description = read_scenario(arguments.scenario, Path(workdir))
-        print(f"system {description.name}")
+        description = read_scenario(arguments.scenario, Path(workdir), arguments.variant)
+        print(printable(f"system {description.name} ({description.variant})"))
+        print("variants:")
+        for variant in description.variants:
+            print(printable(f"  {variant}{' (shown)' if variant == description.variant else ''}"))
         print("components:")
         for index, component in enumerate(description.components):
             print(f"  {component.name}: {component.source} ({len(component.connectors)} connectors)")
@@ -257,6 +276,12 @@ def _info(arguments: argparse.Namespace) -> int:
     for parameter in description.parameters:
         print(f"  {parameter.component}.{parameter.name} = {parameter.value!r} ({parameter.location})")
     step = description.step
+    algorithm, reason = algorithm_choice(description)
     print(f"experiment: start {description.start_time!r} s, stop {description.stop_time!r} s, "
-          f"step {step.step_size if step else None!r} s, algorithm {step.algorithm if step else None}")
+          f"step {step.step_size if step else None!r} s, algorithm {algorithm}")
+    print(f"algorithm: {algorithm} ({reason})")
+    if description.notes:
+        print("other files:")
+        for note in description.notes:
+            print(f"  {note}")
     return EXIT_OK

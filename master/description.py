@@ -2,9 +2,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
+
+from .errors import Problem
 
 ParameterValue = float | int | bool | str
+DEFAULT_VARIANT = "SystemStructure.ssd"  # SSP 1.0: the system's default SSD, in the root
 
 
 @dataclass(frozen=True)
@@ -74,18 +77,27 @@ class CouplingOption:
 @dataclass(frozen=True)
 class StepSetting:
     """A fixed communication step (s) read from an annotation, the algorithm it names and the
-    coupling of its instances (delays and rates)."""
+    coupling of its instances (delays and rates). `annotation` is the annotation's type
+    (``org.fsr-cosim.master`` or ``com.opensimulationplatform``), `element` the element read,
+    as it is usually written (``master:FixedStep``, ``osp:FixedStepAlgorithm``), `location`
+    its ``file:line``."""
 
     step_size: float
     algorithm: str | None
     location: str
     delays: tuple[CouplingOption, ...] = ()
     rates: tuple[CouplingOption, ...] = ()
+    annotation: str = "org.fsr-cosim.master"
+    element: str = "master:FixedStep"
 
 
 @dataclass(frozen=True)
 class SystemDescription:
-    """A whole scenario. `start_time`/`stop_time` (s) come from ssd:DefaultExperiment."""
+    """A whole scenario. `start_time`/`stop_time` (s) come from ssd:DefaultExperiment.
+    `variant` is the SSD file it was read from (a file name in the scenario's root; SSP 1.0's
+    default SystemStructure.ssd or another variant), `variants` every .ssd file of the root
+    (the default first), `notes` the scenario's files that this SSD does not reference (one
+    each, located by the file's path in the scenario)."""
 
     name: str
     root: Path
@@ -95,6 +107,17 @@ class SystemDescription:
     start_time: float
     stop_time: float | None
     step: StepSetting | None
+    variant: str = DEFAULT_VARIANT
+    variants: tuple[str, ...] = (DEFAULT_VARIANT,)
+    notes: tuple[Problem, ...] = ()
+
+    @property
+    def run_name(self) -> str:
+        """`name` for the default variant, else ``<name>-<variant stem>``: names a run's
+        default output folder."""
+        if self.variant == DEFAULT_VARIANT:
+            return self.name
+        return f"{self.name}-{PurePosixPath(self.variant).stem}"
 
     def component(self, name: str) -> Component | None:
         """The component called `name`, or None."""

@@ -6,7 +6,7 @@ Interface (subclass Observer, override what you need):
   only what some observer asks for, plus what the connections carry;
 * ``on_start(system, variables, experiment)`` before any FMU is instantiated: the
   SystemDescription, the names ``instance.variable`` of the value vector, and the
-  Experiment (start, stop, step (s), steps, algorithm);
+  Experiment (start, stop, step (s), steps, algorithm and why);
 * ``on_step(time, values) -> str | None`` for the row after initialization (t0) and after
   each full step (t_k+1); `values` is the engine's vector (read it, do not keep or change
   it). Returning a non-empty string asks the master to stop cleanly after this row, the
@@ -285,15 +285,18 @@ class SummaryWriter(Observer):
         self.path, self.sources, self.parameters = path, tuple(sources), tuple(parameters)
         self._experiment = None
         self._system = None
+        self._variant = None
 
     def columns(self, variables):
         return ()
 
     def on_start(self, system, variables, experiment):
         self._system, self._experiment = system.name, experiment
+        self._variant = getattr(system, "variant", None)
 
     def on_end(self, outcome):
-        summary = summary_document(self._system, self._experiment, outcome, self.sources, self.parameters)
+        summary = summary_document(self._system, self._experiment, outcome, self.sources, self.parameters,
+                                   variant=self._variant)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         temporary = self.path.with_suffix(".json.tmp")
         with naming(temporary):
@@ -302,17 +305,22 @@ class SummaryWriter(Observer):
 
 
 def summary_document(system: str, experiment: Experiment, outcome: Outcome,
-                     sources: Sequence[Observer] = (), parameters: Sequence[Parameter] = ()) -> dict:
-    """The run as strict JSON data: the scenario's name, the outcome, the experiment, the
-    parameters applied ({"instance.name": value}) and, under "metrics", what each of
-    `sources` measured, by observer name (an observer with nothing to report is left out)."""
+                     sources: Sequence[Observer] = (), parameters: Sequence[Parameter] = (),
+                     variant: str | None = None) -> dict:
+    """The run as strict JSON data: the scenario's name and the SSD file it was read from
+    (`variant`, e.g. SystemStructure.ssd), the outcome, the experiment (with the reason for its
+    algorithm), the parameters applied ({"instance.name": value}) and, under "metrics", what
+    each of `sources` measured, by observer name (an observer with nothing to report is left
+    out)."""
     return json_safe({
         "scenario": system,
+        "variant": variant,
         **outcome.as_dict(),
         "start_time": experiment.start_time,
         "stop_time": experiment.stop_time,
         "step_size": experiment.step_size,
         "algorithm": experiment.algorithm,
+        "algorithm_reason": getattr(experiment, "algorithm_reason", "default"),
         "delays": experiment.delays,
         "rates": experiment.rates,
         "planned_steps": experiment.steps,

@@ -16,7 +16,7 @@ from .algorithms import ALGORITHMS, AlgebraicLoopError, Edge, algorithm_named
 from .description import Connection, CouplingOption, Parameter, SystemDescription
 from .errors import Problem, SspError
 from .fmus import FmuInterface, Variable, load_fmu
-from .ssp import open_scenario, parse_value, read_system, read_system_leniently
+from .ssp import OSP_ANNOTATION, open_scenario, parse_value, read_system, read_system_leniently
 
 DEFAULT_ALGORITHM = "gauss-seidel"
 CAUSALITY_OF_KIND = {"input": "input", "output": "output", "parameter": "parameter",
@@ -52,7 +52,8 @@ def parse_coupling_option(option: str, text: str) -> CouplingOption:
 @dataclass(frozen=True)
 class RunOptions:
     """Command-line choices; None or empty means: take it from the SSP. `delays` and `rates`
-    win over the SSP's for the instances they name."""
+    win over the SSP's for the instances they name. `variant` names the SSD to read, an .ssd
+    file of the scenario's root by file name or stem (None: SystemStructure.ssd)."""
 
     step_size: float | None = None
     stop_time: float | None = None
@@ -60,6 +61,7 @@ class RunOptions:
     overrides: tuple[Override, ...] = ()
     delays: tuple[CouplingOption, ...] = ()
     rates: tuple[CouplingOption, ...] = ()
+    variant: str | None = None
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,8 @@ class Experiment:
     """The resolved time grid (s): t_k = start_time + k * step_size, k = 0 .. steps, and the
     coupling: `delays` {instance: D}, the samples by which its outputs reach their readers
     later than the algorithm passes them on; `rates` {instance: M}, it steps every M-th base
-    step with step M * step_size (its outputs held in between). Instances not named: 0 and 1."""
+    step with step M * step_size (its outputs held in between). Instances not named: 0 and 1.
+    `algorithm_reason` says where the algorithm came from (see `algorithm_choice`)."""
 
     start_time: float
     stop_time: float
@@ -90,6 +93,7 @@ class Experiment:
     algorithm: str
     delays: dict[str, int] = field(default_factory=dict)
     rates: dict[str, int] = field(default_factory=dict)
+    algorithm_reason: str = "default"
 
     def time(self, k: int) -> float:
         """Communication point t_k (s), from the integer counter k."""
@@ -124,9 +128,11 @@ class RunPlan:
         return replace(self, recorded=recorded)
 
 
-def read_scenario(scenario: Path, workdir: Path) -> SystemDescription:
-    """Open (unpack into `workdir` if an archive) and read the scenario's SSD."""
-    return read_system(open_scenario(scenario, workdir), _scenario_name(scenario))
+def read_scenario(scenario: Path, workdir: Path, variant: str | None = None) -> SystemDescription:
+    """Open the scenario (from an archive, extracting into `workdir` what the SSD references)
+    and read its SSD: SystemStructure.ssd, or the variant named (see RunOptions.variant)."""
+    with open_scenario(scenario, workdir) as files:
+        return read_system(files, _scenario_name(scenario), variant)
 
 
 def _scenario_name(scenario: Path) -> str:
@@ -135,8 +141,8 @@ def _scenario_name(scenario: Path) -> str:
 
 def prepare(scenario: Path, workdir: Path, options: RunOptions) -> RunPlan:
     """Read, unpack and validate everything; raise SspError listing every problem."""
-    description, problems = read_system_leniently(open_scenario(scenario, workdir),
-                                                   _scenario_name(scenario))
+    with open_scenario(scenario, workdir) as files:
+        description, problems = read_system_leniently(files, _scenario_name(scenario), options.variant)
     fmus, fmu_problems = _load_fmus(description, workdir)
     problems.extend(fmu_problems)
     couplings = _couplings(description, fmus, problems)
@@ -287,7 +293,7 @@ def _experiment(description: SystemDescription, options: RunOptions,
     step = options.step_size if options.step_size is not None else (
         step_setting.step_size if step_setting is not None else None)
     stop = options.stop_time if options.stop_time is not None else description.stop_time
-    algorithm = options.algorithm or (step_setting.algorithm if step_setting else None) or DEFAULT_ALGORITHM
+    algorithm, reason = algorithm_choice(description, options.algorithm)
     start = description.start_time
     if algorithm not in ALGORITHMS:
         problems.append(Problem("--algorithm", f"{algorithm!r} is not one of {', '.join(ALGORITHMS)}"))
@@ -301,13 +307,29 @@ def _experiment(description: SystemDescription, options: RunOptions,
     elif not math.isfinite(stop) or not stop > start:
         problems.append(Problem("stop time", f"{stop!r} must be finite and > start time {start!r}"))
     if problems or step is None or stop is None:
-        return Experiment(start, start, 1.0, 0, algorithm)
+        return Experiment(start, start, 1.0, 0, algorithm, algorithm_reason=reason)
     if not math.isfinite((stop - start) / step):
         problems.append(Problem("step size", f"{step!r} s from {start!r} to {stop!r} s: more steps than "
                                 "can be counted"))
-        return Experiment(start, start, 1.0, 0, algorithm)
+        return Experiment(start, start, 1.0, 0, algorithm, algorithm_reason=reason)
     return Experiment(start_time=start, stop_time=stop, step_size=step,
-                      steps=step_count(start, stop, step), algorithm=algorithm)
+                      steps=step_count(start, stop, step), algorithm=algorithm, algorithm_reason=reason)
+
+
+def algorithm_choice(description: SystemDescription, chosen: str | None = None) -> tuple[str, str]:
+    """(algorithm, reason): `chosen` (--algorithm); else the step annotation's `algorithm`
+    attribute; else jacobi when the SSD's step is OSP's annotation (the master's own being
+    absent): OSP's fixed-step algorithm (libcosim) steps every FMU on the values of the last
+    exchange; else gauss-seidel. The reason is ``--algorithm``, the annotation's place and
+    attribute, or ``default``."""
+    if chosen:
+        return chosen, "--algorithm"
+    step = description.step
+    if step is not None and step.algorithm is not None:
+        return step.algorithm, f'{step.location} {step.element} algorithm="{step.algorithm}"'
+    if step is not None and step.annotation == OSP_ANNOTATION:
+        return "jacobi", f"{step.location} {step.element}: OSP's fixed-step algorithm is Jacobi-style"
+    return DEFAULT_ALGORITHM, "default"
 
 
 def _coupling_numbers(description: SystemDescription, kind: str, given: tuple[CouplingOption, ...],

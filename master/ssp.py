@@ -13,23 +13,28 @@ Accepted subset (anything else is reported, never ignored):
   ``master:FixedStep`` with ``stepSize`` and optional ``algorithm``, namespace MASTER_NS, with
   optional ``master:Coupling component="NAME" delay="D" rate="M"`` children)
   or ``com.opensimulationplatform`` (``osp:FixedStepAlgorithm`` with ``baseStepSize``).
-Every file of the scenario must be SystemStructure.ssd or be referenced by it.
+The SSD read is SystemStructure.ssd in the scenario's root or, chosen by name, another .ssd file
+of the root (SSP 1.0's variants of the system). Other files are allowed (and noted): from an
+archive only the chosen SSD and the files it references are extracted, after every entry has
+been checked (master.archive). A folder holds no symbolic links.
 """
 from __future__ import annotations
 
 import math
 import os
+from dataclasses import replace
 from pathlib import Path, PurePosixPath
 
 from lxml import etree
 
-from .archive import unpack_archive
-from .description import (Component, Connection, Connector, CouplingOption, Parameter,
+from .archive import CheckedArchive
+from .description import (DEFAULT_VARIANT, Component, Connection, Connector, CouplingOption, Parameter,
                           ParameterValue, StepSetting, SystemDescription)
 from .errors import Problem, SspError
 from .xmlio import read_xml, schema_problems, tag, where
 
-SSD_NAME = "SystemStructure.ssd"
+SSD_NAME = DEFAULT_VARIANT
+SSD_SUFFIX = ".ssd"
 MASTER_ANNOTATION = "org.fsr-cosim.master"
 MASTER_NS = "urn:fsr-cosim:master:1"
 OSP_ANNOTATION = "com.opensimulationplatform"
@@ -40,52 +45,166 @@ VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
 INTEGER_MIN, INTEGER_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
 
-def open_scenario(scenario: Path, workdir: Path) -> Path:
-    """Return the folder holding SystemStructure.ssd: `scenario` itself when it is a folder,
-    else the .ssp archive unpacked safely into workdir/ssp."""
+class ScenarioFiles:
+    """The files of an unpacked scenario folder `root`, found by their path relative to it
+    (refusing absolute paths, escapes, links and missing files); `shown` names the scenario.
+    A context manager, as ArchiveFiles is."""
+
+    not_read = "not read"  # what happens to a file the SSD does not reference
+
+    def __init__(self, root: Path, shown: str):
+        self.root, self.shown = root, shown
+
+    def variants(self) -> tuple[str, ...]:
+        """The .ssd files of the root, SystemStructure.ssd first, the others by name."""
+        return _variant_order(p.name for p in self.root.iterdir()
+                              if p.name.endswith(SSD_SUFFIX) and (p.is_symlink() or p.is_file()))
+
+    def locate(self, relative: str | None, what: str) -> str:
+        """`relative` normalized (``a/./b`` as ``a/b``) if it names a file of the scenario;
+        SspError naming `what` otherwise."""
+        name = _relative_name(relative, what)
+        path = self.path(name)
+        try:
+            if any(p.is_symlink() for p in [path, *path.parents]
+                   if p.is_relative_to(self.root) and p != self.root):
+                raise SspError([Problem(what, "is a symbolic link")])
+            if not path.is_file():
+                raise SspError([Problem(what, "missing from the scenario")])
+        except OSError as error:  # a name too long for the file system, and the like
+            raise SspError([Problem(what, f"cannot be looked up ({error.strerror})")]) from error
+        return name
+
+    def path(self, name: str) -> Path:
+        """The file of a name `locate` returned."""
+        return self.root.joinpath(*PurePosixPath(name).parts)
+
+    def others(self, referenced: set[str], ssd: str) -> tuple[list[Problem], list[Problem]]:
+        """(problems, notes): the links of the folder (refused), and a note for each file that
+        is neither referenced nor a variant (an .ssd file of the root)."""
+        problems, notes, variants = [], [], set(self.variants())
+        for path in sorted(_walk(self.root)):
+            shown = path.relative_to(self.root).as_posix()
+            if path.is_symlink():
+                problems.append(Problem(shown, "symbolic links are not allowed in a scenario"))
+            elif path.is_file() and shown not in referenced and shown not in variants:
+                notes.append(Problem(shown, f"not referenced by {ssd} ({self.not_read})"))
+        return problems, notes
+
+    def close(self) -> None:
+        """Nothing to release for a folder."""
+
+    def __enter__(self) -> "ScenarioFiles":
+        return self
+
+    def __exit__(self, *exception) -> None:
+        self.close()
+
+
+class ArchiveFiles(ScenarioFiles):
+    """The files of an .ssp archive, every entry checked first (CheckedArchive, SspError),
+    each file written into `destination` only when asked for (`path`)."""
+
+    not_read = "not extracted"
+
+    def __init__(self, archive: Path, destination: Path):
+        self.archive = CheckedArchive(archive, destination)  # its problems name archive.name
+        super().__init__(destination, str(archive))
+
+    def variants(self) -> tuple[str, ...]:
+        return _variant_order(n for n in self.archive.names if "/" not in n and n.endswith(SSD_SUFFIX))
+
+    def locate(self, relative: str | None, what: str) -> str:
+        name = _relative_name(relative, what)
+        if name not in self.archive.names:
+            raise SspError([Problem(what, "missing from the scenario")])
+        return name
+
+    def path(self, name: str) -> Path:
+        return self.archive.extract(name)
+
+    def others(self, referenced: set[str], ssd: str) -> tuple[list[Problem], list[Problem]]:
+        variants = set(self.variants())
+        return [], [Problem(name, f"not referenced by {ssd} ({self.not_read})")
+                    for name in sorted(self.archive.names) if name not in referenced and name not in variants]
+
+    def close(self) -> None:
+        self.archive.close()
+
+
+def open_scenario(scenario: Path, workdir: Path) -> ScenarioFiles:
+    """The files of `scenario`: a folder as it is, an .ssp archive checked and then extracted
+    on demand into workdir/ssp. Use it as a context manager (the archive stays open)."""
     if scenario.is_dir():
-        return scenario
+        return ScenarioFiles(scenario, str(scenario))
     if not scenario.is_file():
         raise SspError([Problem(str(scenario), "no such scenario file or folder")])
-    return unpack_archive(scenario, workdir / "ssp")
+    return ArchiveFiles(scenario, workdir / "ssp")
 
 
-def read_system(root: Path, name: str) -> SystemDescription:
-    """Read and check root/SystemStructure.ssd and the files it references; SspError lists
-    every problem."""
-    description, problems = read_system_leniently(root, name)
+def choose_variant(files: ScenarioFiles, variant: str | None) -> str:
+    """The SSD file to read: SystemStructure.ssd when `variant` is None, else the .ssd file of
+    the root that `variant` names, by file name or stem; SspError naming the scenario and its
+    variants when there is none such, or when `variant` is not a plain file name."""
+    variants = files.variants()
+    listed = ", ".join(variants) or "none"
+    if variant is None:
+        if SSD_NAME in variants or not variants:
+            return SSD_NAME  # when missing, reading it says so
+        raise SspError([Problem(files.shown, f"no {SSD_NAME} in the scenario's root, but other .ssd files: "
+                                             f"{listed} (choose one with --variant)")])
+    if not _is_plain_name(variant):
+        raise SspError([Problem(f"--variant {variant}", "must be the file name of an .ssd file in the "
+                                                        "scenario's root (no path)")])
+    name = variant if variant.endswith(SSD_SUFFIX) else variant + SSD_SUFFIX
+    if name not in variants:
+        raise SspError([Problem(f"--variant {variant}", f"scenario {files.shown} has no variant {name} "
+                                                        f"(its variants: {listed})")])
+    return name
+
+
+def read_system(files: ScenarioFiles | Path, name: str, variant: str | None = None) -> SystemDescription:
+    """Read and check the scenario's SSD (SystemStructure.ssd, or the variant named) and the
+    files it references; SspError lists every problem. `files` may be a folder's path."""
+    description, problems = read_system_leniently(files, name, variant)
     if problems:
         raise SspError(problems)
     return description
 
 
-def read_system_leniently(root: Path, name: str) -> tuple[SystemDescription, list[Problem]]:
+def read_system_leniently(files: ScenarioFiles | Path, name: str,
+                          variant: str | None = None) -> tuple[SystemDescription, list[Problem]]:
     """The description and the problems found in it, so that later checks can add theirs.
-    Raises SspError at once when the SSD cannot be read at all (XML, namespace, schema)."""
-    ssd = _scenario_file(root, SSD_NAME, SSD_NAME)
-    document = read_xml(ssd, SSD_NAME)
+    Raises SspError at once when the SSD cannot be read at all (no such variant, XML,
+    namespace, schema)."""
+    if not isinstance(files, ScenarioFiles):
+        files = ScenarioFiles(files, str(files))
+    ssd_name = choose_variant(files, variant)
+    document = read_xml(files.path(files.locate(ssd_name, ssd_name)), ssd_name)
     expected = tag("ssd", "SystemStructureDescription")
     if document.tag != expected:
-        raise SspError([Problem(where(SSD_NAME, document),
+        raise SspError([Problem(where(ssd_name, document),
                                 f"root element is {document.tag}, expected {expected}")])
-    problems = schema_problems(document, "SystemStructureDescription.xsd", SSD_NAME)
+    problems = schema_problems(document, "SystemStructureDescription.xsd", ssd_name)
     if problems:
         raise SspError(problems)
-    reader = _SsdReader(root)
+    reader = _SsdReader(files, ssd_name)
     description = reader.read(document, name)
-    return description, reader.problems + _unexpected_files(root, reader.referenced)
+    links, notes = files.others(reader.referenced, ssd_name)
+    description = replace(description, variants=files.variants(), notes=tuple(notes))
+    return description, reader.problems + links
 
 
 class _SsdReader:
     """Collects the description and every problem of one SSD in one pass."""
 
-    def __init__(self, root: Path):
-        self.root = root
+    def __init__(self, files: ScenarioFiles, ssd: str):
+        self.files, self.root, self.ssd = files, files.root, ssd
         self.problems: list[Problem] = []
-        self.referenced: set[Path] = {root / SSD_NAME}
+        self.referenced: set[str] = {ssd}
 
-    def problem(self, element: etree._Element, message: str, file: str = SSD_NAME) -> None:
-        self.problems.append(Problem(where(file, element), message))
+    def problem(self, element: etree._Element, message: str, file: str | None = None) -> None:
+        self.problems.append(Problem(where(file or self.ssd, element), message))
 
     def read(self, document: etree._Element, name: str) -> SystemDescription:
         system = document.find(tag("ssd", "System"))
@@ -100,7 +219,8 @@ class _SsdReader:
             connections=self.connections(system),
             parameters=tuple(p for c in system.iterfind(f"{tag('ssd', 'Elements')}/{tag('ssd', 'Component')}")
                              for p in self.bindings(c)),
-            start_time=start, stop_time=stop, step=self.step_setting(document, experiment))
+            start_time=start, stop_time=stop, step=self.step_setting(document, experiment),
+            variant=self.ssd)
 
     # ----------------------------------------------------------------- components
     def components(self, system: etree._Element) -> tuple[Component, ...]:
@@ -138,25 +258,25 @@ class _SsdReader:
                 continue
             connectors[connector.name] = connector
         return Component(name=name, source=source, fmu_path=path, connectors=tuple(connectors.values()),
-                         location=where(SSD_NAME, element))
+                         location=where(self.ssd, element))
 
     def connector(self, element: etree._Element) -> Connector:
         types = [etree.QName(child).localname for child in element
                  if etree.QName(child).namespace == etree.QName(tag("ssc", "Real")).namespace]
         return Connector(name=element.get("name"), kind=element.get("kind"),
-                         type=types[0] if types else None, location=where(SSD_NAME, element))
+                         type=types[0] if types else None, location=where(self.ssd, element))
 
-    def referenced_file(self, element: etree._Element, relative: str, what: str,
-                        file: str = SSD_NAME) -> Path:
-        """Resolve a file reference inside the scenario, recording it as referenced."""
+    def referenced_file(self, element: etree._Element, relative: str, what: str) -> Path:
+        """Resolve a file reference inside the scenario, recording it as referenced (and, from
+        an archive, extracting it)."""
         try:
-            path = _scenario_file(self.root, relative, f"{what} {relative!r}")
+            name = self.files.locate(relative, f"{what} {relative!r}")
         except SspError as error:
-            self.problems.extend(Problem(where(file, element), f"{p.location} {p.message}")
+            self.problems.extend(Problem(where(self.ssd, element), f"{p.location} {p.message}")
                                  for p in error.problems)
             return self.root / "missing"
-        self.referenced.add(path)
-        return path
+        self.referenced.add(name)
+        return self.files.path(name)
 
     # ----------------------------------------------------------------- connections
     def connections(self, system: etree._Element) -> tuple[Connection, ...]:
@@ -178,9 +298,9 @@ class _SsdReader:
                 self.problem(child, f"ssc:{local} is not supported (only ssc:LinearTransformation)")
         return Connection(start_element=start, start_connector=element.get("startConnector"),
                           end_element=end, end_connector=element.get("endConnector"),
-                          factor=factor, offset=offset, location=where(SSD_NAME, element))
+                          factor=factor, offset=offset, location=where(self.ssd, element))
 
-    def finite(self, element: etree._Element, text: str, what: str, file: str = SSD_NAME) -> float:
+    def finite(self, element: etree._Element, text: str, what: str, file: str | None = None) -> float:
         """`text` as a finite float; records a problem and returns nan otherwise."""
         try:
             value = float(text)
@@ -218,11 +338,11 @@ class _SsdReader:
             self.problem(binding, "ParameterBinding has neither a source nor an inline ssv:ParameterSet")
             return []
         # the SSD schema admits any content here (XML Schema 1.0 cannot say ssv:ParameterSet)
-        problems = schema_problems(parameter_set, "SystemStructureParameterValues.xsd", SSD_NAME)
+        problems = schema_problems(parameter_set, "SystemStructureParameterValues.xsd", self.ssd)
         if problems:
             self.problems.extend(problems)
             return []
-        return self.parameter_set(component, parameter_set, SSD_NAME)
+        return self.parameter_set(component, parameter_set, self.ssd)
 
     def parameter_file(self, component: str, binding: etree._Element, source: str) -> list[Parameter]:
         path = self.referenced_file(binding, source, "parameter file")
@@ -288,14 +408,14 @@ class _SsdReader:
         holders = [document] + ([experiment] if experiment is not None else [])
         annotations = [a for holder in holders
                        for a in holder.iterfind(f"{tag('ssd', 'Annotations')}/{tag('ssc', 'Annotation')}")]
-        for annotation_type, element_name, attribute in (
-                (MASTER_ANNOTATION, f"{{{MASTER_NS}}}FixedStep", "stepSize"),
-                (OSP_ANNOTATION, "FixedStepAlgorithm", "baseStepSize")):
+        for annotation_type, element_name, attribute, shown in (
+                (MASTER_ANNOTATION, f"{{{MASTER_NS}}}FixedStep", "stepSize", "master:FixedStep"),
+                (OSP_ANNOTATION, "FixedStepAlgorithm", "baseStepSize", "osp:FixedStepAlgorithm")):
             for annotation in annotations:
                 if annotation.get("type") == annotation_type:
                     setting = self.step_from(annotation, element_name, attribute)
                     if setting is not None:
-                        return setting
+                        return replace(setting, annotation=annotation_type, element=shown)
         return None
 
     def step_from(self, annotation: etree._Element, element_name: str,
@@ -313,7 +433,7 @@ class _SsdReader:
         if algorithm is not None and algorithm not in ALGORITHM_NAMES:
             self.problem(element, f"algorithm {algorithm!r} is not one of {', '.join(ALGORITHM_NAMES)}")
         delays, rates = self.couplings([e for e in element if e.tag == f"{{{MASTER_NS}}}Coupling"])
-        return StepSetting(step_size=step, algorithm=algorithm, location=where(SSD_NAME, element),
+        return StepSetting(step_size=step, algorithm=algorithm, location=where(self.ssd, element),
                            delays=delays, rates=rates)
 
     def couplings(self, elements: list[etree._Element]) -> tuple[tuple[CouplingOption, ...], ...]:
@@ -327,7 +447,7 @@ class _SsdReader:
                 continue
             for kind, options in found.items():
                 if element.get(kind) is not None:
-                    options.append(CouplingOption(component, element.get(kind), where(SSD_NAME, element)))
+                    options.append(CouplingOption(component, element.get(kind), where(self.ssd, element)))
         return tuple(found["delay"]), tuple(found["rate"])
 
 
@@ -357,34 +477,25 @@ def parse_value(value_type: str, text: str) -> ParameterValue:
     return text
 
 
-def _scenario_file(root: Path, relative: str | None, what: str) -> Path:
-    """root/relative, refusing absolute paths, escapes, links and missing files."""
+def _relative_name(relative: str | None, what: str) -> str:
+    """`relative` as a normalized POSIX path inside the scenario; SspError for an empty,
+    absolute or escaping path (or one with backslashes or a drive's colon)."""
     if not relative:
         raise SspError([Problem(what, "empty path")])
     pure = PurePosixPath(relative)
     if pure.is_absolute() or ".." in pure.parts or "\\" in relative or ":" in relative:
         raise SspError([Problem(what, "must be a relative path inside the scenario")])
-    path = root.joinpath(*pure.parts)
-    try:
-        if any(p.is_symlink() for p in [path, *path.parents] if p.is_relative_to(root) and p != root):
-            raise SspError([Problem(what, "is a symbolic link")])
-        if not path.is_file():
-            raise SspError([Problem(what, "missing from the scenario")])
-    except OSError as error:  # a name too long for the file system, and the like
-        raise SspError([Problem(what, f"cannot be looked up ({error.strerror})")]) from error
-    return path
+    return pure.as_posix()
 
 
-def _unexpected_files(root: Path, referenced: set[Path]) -> list[Problem]:
-    """Files of the scenario that SystemStructure.ssd does not reference, and links."""
-    problems = []
-    for path in sorted(_walk(root)):
-        shown = path.relative_to(root).as_posix()
-        if path.is_symlink():
-            problems.append(Problem(shown, "symbolic links are not allowed in a scenario"))
-        elif path.is_file() and path not in referenced:
-            problems.append(Problem(shown, "unexpected file (not referenced by SystemStructure.ssd)"))
-    return problems
+def _is_plain_name(name: str) -> bool:
+    """A file name of the root: not empty, no folder, no escape, no drive, no NUL."""
+    return bool(name) and name not in (".", "..") and not any(c in name for c in "/\\:\0")
+
+
+def _variant_order(names) -> tuple[str, ...]:
+    found = set(names)
+    return tuple(sorted(found, key=lambda n: (n != SSD_NAME, n)))
 
 
 def _walk(root: Path) -> list[Path]:

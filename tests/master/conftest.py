@@ -67,7 +67,7 @@ class Scenario:
     start: float = 0.0
     stop: float | None = 1.0
     step: float | None = 0.1
-    annotation: str = "master"  # "master", "osp" or "none"
+    annotation: str = "master"  # "master", "osp", "both" (the master's, then OSP's) or "none"
     algorithm: str | None = None
     coupling: dict[str, dict[str, int]] = field(default_factory=dict)  # instance -> {delay, rate}
 
@@ -118,26 +118,35 @@ class Scenario:
     def _annotation(self) -> str:
         if self.step is None or self.annotation == "none":
             return ""
+        osp = ('<ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm>'
+               f'<osp:FixedStepAlgorithm baseStepSize="{self.step}"/></osp:Algorithm></ssc:Annotation>')
         if self.annotation == "osp":
-            return ('<ssd:Annotations><ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm>'
-                    f'<osp:FixedStepAlgorithm baseStepSize="{self.step}"/></osp:Algorithm>'
-                    "</ssc:Annotation></ssd:Annotations>")
+            return f"<ssd:Annotations>{osp}</ssd:Annotations>"
         algorithm = f' algorithm="{self.algorithm}"' if self.algorithm else ""
         couplings = "".join(f'<master:Coupling component="{name}"'
                             + "".join(f' {kind}="{number}"' for kind, number in numbers.items()) + "/>"
                             for name, numbers in self.coupling.items())
         return ('<ssd:Annotations><ssc:Annotation type="org.fsr-cosim.master">'
                 f'<master:FixedStep stepSize="{self.step}"{algorithm}>{couplings}</master:FixedStep>'
-                "</ssc:Annotation></ssd:Annotations>")
+                "</ssc:Annotation>" + (osp if self.annotation == "both" else "") + "</ssd:Annotations>")
 
-    def write(self, folder: Path, fmu_dir: Path, ssd: str | None = None) -> Path:
-        """The unpacked scenario in `folder` (SSD, .ssv files, the FMUs it uses)."""
+    def write(self, folder: Path, fmu_dir: Path, ssd: str | None = None, ssd_name: str = "SystemStructure.ssd",
+              files: dict[str, str | bytes] | None = None) -> Path:
+        """The unpacked scenario in `folder` (SSD as `ssd_name`, .ssv files, the FMUs it uses)
+        plus `files` {relative path: content}; writing another Scenario with another
+        `ssd_name` into the same folder adds a variant."""
         (folder / "resources").mkdir(parents=True, exist_ok=True)
-        (folder / "SystemStructure.ssd").write_text(self.ssd() if ssd is None else ssd, encoding="utf-8")
+        (folder / ssd_name).write_text(self.ssd() if ssd is None else ssd, encoding="utf-8")
         for fmu in set(self.components.values()):
             shutil.copy(fmu_dir / f"{fmu}.fmu", folder / "resources" / f"{fmu}.fmu")
         for file_name, values in self.ssv.values():
             (folder / file_name).write_text(ssv_file(values), encoding="utf-8")
+        for name, content in (files or {}).items():
+            (folder / name).parent.mkdir(parents=True, exist_ok=True)
+            if isinstance(content, bytes):
+                (folder / name).write_bytes(content)
+            else:
+                (folder / name).write_text(content, encoding="utf-8")
         return folder
 
 

@@ -172,6 +172,13 @@ def _folder_with_extra_file(kit, tmp_path, fmu_dir):
     return folder
 
 
+def _folder_with_unreferenced_symlink(kit, tmp_path, fmu_dir):
+    folder = _chain(kit).write(tmp_path / "s", fmu_dir)
+    (folder / "docs").mkdir()
+    os.symlink("/etc/hostname", folder / "docs" / "link.txt")
+    return folder
+
+
 def _folder_with_missing_fmu(kit, tmp_path, fmu_dir):
     folder = _chain(kit).write(tmp_path / "s", fmu_dir)
     (folder / "resources" / "MtGain.fmu").unlink()
@@ -311,7 +318,9 @@ CASES = {
     # ------------------------------------------------------------------ SSD content
     "missing fmu": Case(_folder_with_missing_fmu, [], r"source 'resources/MtGain\.fmu' missing from the scenario",
                         SSD),
-    "extra file": Case(_folder_with_extra_file, [], r"notes\.txt: unexpected file", "notes.txt"),
+    "unreferenced symlink in folder": Case(_folder_with_unreferenced_symlink, [],
+                                           r"docs/link\.txt: symbolic links are not allowed in a scenario",
+                                           "docs/link.txt"),
     "symlink in folder": Case(_folder_with_symlink, [], r"is a symbolic link", SSD),
     "source name too long": Case(_ssd_case(lambda ssd: ssd.replace("resources/MtGain.fmu", "a" * 300 + ".fmu")),
                                  [], r"SystemStructure\.ssd:6: component gain source 'a+\.fmu' cannot be looked "
@@ -485,6 +494,23 @@ def test_what_xml_allows_around_the_elements_is_read(case, kit, fmu_dir, tmp_pat
                           text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "valid; 2 components, 1 connections" in done.stdout
+
+
+@pytest.mark.parametrize("packed", [False, True])
+def test_an_extra_file_is_accepted_and_noted(packed, kit, fmu_dir, tmp_path):
+    """A file the SSD does not reference (SSP allows any, e.g. documentation) is read past:
+    validate notes it, one line, and says the scenario is valid."""
+    scenario = _folder_with_extra_file(kit, tmp_path, fmu_dir)
+    if packed:
+        scenario = kit.zip_folder(scenario, tmp_path / "extra.ssp")
+    done = subprocess.run([sys.executable, "-m", "master", "validate", str(scenario)], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    unread = "not extracted" if packed else "not read"
+    assert done.stdout.splitlines()[0] == f"note: notes.txt: not referenced by SystemStructure.ssd ({unread})"
+    assert f"{scenario.stem}: valid; 2 components, 1 connections" in done.stdout
+    assert "variant: SystemStructure.ssd\n" in done.stdout
+    assert done.stderr == ""
 
 
 def test_a_usage_error_about_an_argument_with_a_line_break_is_one_line(kit, fmu_dir, tmp_path):
