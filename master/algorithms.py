@@ -8,7 +8,7 @@ connected outputs (linear transformation applied) from the value vector into the
   from the latest values, so that an FMU stepped earlier in the same step passes on what it
   computed for [t_k, t_k+1) without delay.
 * Jacobi: every instance steps on the values of the last exchange (one sample of delay on
-  every connection), then all are read.
+  every connection), then all are read; its initial exchange is one Jacobi pass per instance.
 """
 from __future__ import annotations
 
@@ -99,6 +99,17 @@ class Jacobi(Algorithm):
             instance.do_step(time, step_size)
         for instance in instances:
             instance.read(values)
+
+    def initial_exchange(self, instances, values):
+        """In initialization mode: as many Jacobi passes (every input set from the last values,
+        then every output read) as there are instances, which carries a value along any path
+        of connections whatever the declaration order, as libcosim's fixed-step algorithm
+        initializes."""
+        for _ in instances:
+            for instance in instances:
+                instance.set_inputs(values)
+            for instance in instances:
+                instance.read(values)
 
 
 ALGORITHMS: dict[str, type[Algorithm]] = {GaussSeidel.name: GaussSeidel, Jacobi.name: Jacobi}

@@ -156,22 +156,28 @@ def test_mixed_versions_with_jacobi(foreign_fmus, tmp_path):
 
 # ---------------------------------------------------------------------------- libcosim
 @pytest.mark.slow
-@pytest.mark.parametrize("name, ssd, steps", [("osp_loop", "SystemStructure.ssd", 10_000),
-                                              ("osp_loop", "SystemStructure2.ssd", 10_000),
-                                              ("osp_chain", "SystemStructure.ssd", 500)])
-def test_the_master_equals_libcosim(foreign_fmus, tmp_path, name, ssd, steps):
+@pytest.mark.parametrize("name, ssd, steps, shift, options", [
+    ("osp_loop", "SystemStructure.ssd", 10_000, 0, ()),
+    # libcosim makes a linear transformation a function of its own, and initializes with one
+    # Jacobi pass per simulator and function: one more pass than ours around this loop
+    ("osp_loop", "SystemStructure2.ssd", 10_000, 1, ()),
+    # libcosim 0.0.6 does not set FMI 1.0 parameters (integ1.k = 2 from the SSD): k stays 1
+    ("osp_chain", "SystemStructure.ssd", 500, 0, ("--set", "integ1.k=1"))])
+def test_the_master_equals_libcosim(foreign_fmus, tmp_path, name, ssd, steps, shift, options):
     """libcosim reads the same files (an .ssd given by path picks the variant) with its own
-    fixed-step algorithm; every value of every step is the master's to 1e-12."""
+    fixed-step algorithm; every value of every step it records is the master's to 1e-12, `shift`
+    rows later where its initialization took more passes around a loop."""
     pytest.importorskip("libcosimpy")
     from tests.master.test_master_libcosim import run_libcosim
     scenario = corpus_scenario(name, foreign_fmus, tmp_path)
-    ours = run_master(scenario, tmp_path / "out", "--variant", ssd)
+    ours = run_master(scenario, tmp_path / "out", "--variant", ssd, *options)
     names = [column for column in ours if "." in column]
     theirs = run_libcosim(scenario / ssd, steps, names)
-    assert theirs["completed"] and len(theirs["times_ns"]) == steps + 1
-    by_time = {round(t * 1e9): n for n, t in enumerate(ours["time"])}
-    for sample, time_ns in enumerate(theirs["times_ns"]):
-        row = by_time[time_ns]
+    # libcosim keeps `steps` samples of the steps + 1 it took (its buffer's size)
+    assert theirs["completed"] and len(theirs["times_ns"]) == steps
+    row_at = {round(t * 1e9): row for row, t in enumerate(ours["time"])}
+    for sample, time_ns in enumerate(theirs["times_ns"][:steps - shift]):
+        row = row_at[time_ns] + shift
         for column in names:
             assert ours[column][row] == pytest.approx(theirs[column][sample], rel=1e-12, abs=1e-15), (column, time_ns)
 
