@@ -67,7 +67,7 @@ class FmuInterface:
     guid: str
     model_identifier: str
     variables: dict[str, Variable]
-    fmi_version: str = "2.0"
+    fmi_version: str
 
     @property
     def has_inputs(self) -> bool:

@@ -187,7 +187,7 @@ def _connector_problems(component, fmu: FmuInterface) -> list[Problem]:
         causality = CAUSALITY_OF_KIND.get(connector.kind)
         if causality is None:  # the schema admits one more kind, inout
             problems.append(Problem(connector.location, f"{component.name}.{connector.name}: connector "
-                                    f"kind {connector.kind} matches no FMI 2.0 causality"))
+                                    f"kind {connector.kind} matches no FMI causality"))
         elif causality != variable.causality:
             problems.append(Problem(connector.location, f"{component.name}.{connector.name}: connector "
                                     f"kind {connector.kind} but the FMU says {variable.causality}"))

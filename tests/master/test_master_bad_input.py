@@ -337,7 +337,7 @@ CASES = {
         r"SystemStructure\.ssd:6: gain\.u: connector kind output but the FMU says input", SSD),
     "connector kind inout": Case(
         _ssd_case(lambda ssd: ssd.replace(GAIN_INPUT, GAIN_INPUT.replace("input", "inout"))), [],
-        r"SystemStructure\.ssd:6: gain\.u: connector kind inout matches no FMI 2.0 causality", SSD),
+        r"SystemStructure\.ssd:6: gain\.u: connector kind inout matches no FMI causality", SSD),
     "connector type contradicts the FMU": Case(
         _ssd_case(lambda ssd: ssd.replace(GAIN_INPUT, GAIN_INPUT.replace("ssc:Real", "ssc:Integer"))), [],
         r"SystemStructure\.ssd:6: gain\.u: connector type Integer but the FMU says Real", SSD),
