@@ -26,7 +26,7 @@ import io
 import os
 import tempfile
 import zipfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Collection, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -82,17 +82,19 @@ class ScenarioPayload:
     digest: str
 
     @classmethod
-    def of(cls, scenario: Path) -> ScenarioPayload:
-        """The payload of an .ssp archive (its bytes) or a scenario folder (zipped), read here
-        first so that a scenario the master refuses stops here (SspError)."""
+    def of(cls, scenario: Path, variants: Collection[str | None] = (None,)) -> ScenarioPayload:
+        """The payload of an .ssp archive (its bytes) or a scenario folder (zipped), each of
+        its `variants` (None: SystemStructure.ssd) read here first, so that a scenario the
+        master refuses stops here (SspError)."""
         if scenario.is_file():
             name, data = scenario.stem, scenario.read_bytes()
         elif scenario.is_dir():
             name, data = scenario.resolve().name, _zipped(scenario)
         else:
             raise SspError([Problem(str(scenario), "no such scenario file or folder")])
-        with tempfile.TemporaryDirectory(prefix="fsr-payload-") as workdir:
-            read_scenario(scenario, Path(workdir))
+        for variant in variants:
+            with tempfile.TemporaryDirectory(prefix="fsr-payload-") as workdir:
+                read_scenario(scenario, Path(workdir), variant)
         return cls(name, data, hashlib.sha256(data).hexdigest())
 
 
@@ -167,12 +169,17 @@ def plugin_name(client: Client, payload: ScenarioPayload) -> str:
 
 
 @contextlib.contextmanager
-def scenarios_on_workers(client: Client, scenarios: Iterable[Path]) -> Iterator[dict[Path, str]]:
-    """Check the workers (check_workers), then carry each scenario to every worker, now and
-    for the block's duration; -> {scenario: digest} for scenario_folder. The plugins are
-    removed at the end; the unpacked folders stay for the workers' later runs."""
+def scenarios_on_workers(client: Client, scenarios: Iterable[tuple[Path, str | None]]) -> Iterator[dict[Path, str]]:
+    """Check the workers (check_workers), then carry each scenario of the (scenario, variant)
+    pairs to every worker, now and for the block's duration; -> {scenario: digest} for
+    scenario_folder. The plugins are removed at the end; the unpacked folders stay for the
+    workers' later runs."""
     here = check_workers(client)
-    payloads = {scenario: ScenarioPayload.of(scenario) for scenario in set(scenarios)}
+    variants: dict[Path, set[str | None]] = {}
+    for scenario, variant in scenarios:
+        variants.setdefault(scenario, set()).add(variant)
+    payloads = {scenario: ScenarioPayload.of(scenario, sorted(named, key=str))
+                for scenario, named in variants.items()}
     registered = []
     try:
         for payload in payloads.values():

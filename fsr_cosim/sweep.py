@@ -250,7 +250,7 @@ def run_lines(client, lines: Sequence[Line], key: str | None, out: Path, label: 
     """Run every line's search to its end on `client`, writing each run into out/runs. The
     workers are checked and given the scenarios first (fsr_cosim.cluster.scenarios_on_workers);
     a run on a worker that dies is run again on another."""
-    with scenarios_on_workers(client, [line.request.scenario for line in lines]) as digests:
+    with scenarios_on_workers(client, [(line.request.scenario, line.request.variant) for line in lines]) as digests:
         _search(client, digests, lines, key, out, label, progress)
 
 

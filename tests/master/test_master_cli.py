@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -92,10 +93,18 @@ def test_pack_scenarios_from_folders_and_built_fmus(kit, chain, fmu_dir, tmp_pat
     chain.ssv["gain"] = ("gain.ssv", {"k": 4.0})
     (folder / "SystemStructure.ssd").write_text(chain.ssd())
     (folder / "gain.ssv").write_text(kit.ssv_file({"k": 4.0}))
+    chain.add("busy", "MtBusy")  # a variant with one more component, whose FMU is packed too
+    (folder / "Twin.ssd").write_text(chain.ssd())
     packed = pack_scenarios(tmp_path / "ssp", fmu_dir, tmp_path / "build" / "ssp")
     assert packed == [tmp_path / "build" / "ssp" / "chain.ssp"]
-    done = master_command("validate", str(packed[0]), cwd=tmp_path)
-    assert done.returncode == 0, done.stderr
+    with zipfile.ZipFile(packed[0]) as archive:
+        assert sorted(archive.namelist()) == ["SystemStructure.ssd", "Twin.ssd", "gain.ssv", "resources/MtBusy.fmu",
+                                              "resources/MtClock.fmu", "resources/MtGain.fmu",
+                                              "resources/MtIntegrator.fmu"]
+    for variant in ([], ["--variant", "Twin"]):
+        done = master_command("validate", str(packed[0]), *variant, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+    assert "4 components" in done.stdout
 
 
 @pytest.mark.parametrize("out", ["/etc/passwd/x", "/proc/forbidden"])

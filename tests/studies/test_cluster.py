@@ -155,6 +155,19 @@ def test_an_archive_travels_as_its_bytes_and_a_folder_zipped_the_same_each_time(
         ScenarioPayload.of(tmp_path / "broken.ssp")
 
 
+def test_a_payload_checks_the_variants_the_runs_read(decay_scenario, tmp_path):
+    """A sweep of a variant: its scenario is checked with that variant, not SystemStructure.ssd."""
+    import shutil
+    scenario = shutil.copytree(decay_scenario, tmp_path / "decay")
+    (scenario / "Twin.ssd").write_text((scenario / "SystemStructure.ssd").read_text())
+    (scenario / "SystemStructure.ssd").write_text("<not an ssd")
+    with pytest.raises(SspError, match="SystemStructure.ssd:1"):
+        ScenarioPayload.of(scenario)
+    assert ScenarioPayload.of(scenario, ["Twin"]).name == "decay"
+    with pytest.raises(SspError, match="SystemStructure.ssd:1"):
+        ScenarioPayload.of(scenario, [None, "Twin"])
+
+
 def test_a_payload_is_unpacked_once_per_digest_with_the_files_it_was_made_of(decay_scenario):
     payload = ScenarioPayload.of(decay_scenario)
     folder = unpack(payload)
@@ -333,7 +346,7 @@ def test_a_worker_with_another_environment_joining_later_refuses_its_runs(decay_
     address = processes.scheduler()
     processes.worker(address, "good")
     request = RunRequest(decay_scenario, step=0.05)
-    with connected(address, 1) as client, scenarios_on_workers(client, [decay_scenario]) as digests:
+    with connected(address, 1) as client, scenarios_on_workers(client, [(decay_scenario, None)]) as digests:
         processes.worker(address, "late", python=another_version(tmp_path / "venv"))
         client.wait_for_workers(2, timeout=START_S)
         workers = {w["name"]: a for a, w in client.scheduler_info()["workers"].items()}
