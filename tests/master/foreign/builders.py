@@ -229,7 +229,8 @@ def zip_fmu(fmu: Path, description_xml: str, library: Path, platform: str, model
 
 
 def build_c_fmu(dest: Path, work: Path, name: str, fmi_version: str, source: str, template: str) -> Path:
-    sources = [C_SOURCES / source] + ([C_SOURCES / "fmi2_frame.h"] if fmi_version == "2.0" else [])
+    headers = ["instance_log.h"] + (["fmi2_frame.h"] if fmi_version == "2.0" else [])
+    sources = [C_SOURCES / source] + [C_SOURCES / header for header in headers]
     guid = guid_for(name, template, *sources)
     description_xml = template.replace("{guid}", guid)
     defines = {"MODEL_IDENTIFIER": name, "MODEL_GUID": f'"{guid}"'}

@@ -70,58 +70,11 @@ static const char *state_name(int state)
     return state == S_INSTANTIATED ? "instantiated" : state == S_INITIALIZED ? "initialized" : "terminated";
 }
 
-static void vsay(const Instance *m, fmiStatus status, const char *category, const char *format, va_list args)
-{
-    char text[600];
-    if (m == NULL || m->cb.logger == NULL || (status < fmiError && !m->logging_on))
-        return;
-    vsnprintf(text, sizeof text, format, args);
-    for (char *c = text; *c; c++) /* the host may treat the message as a printf format */
-        if (*c == '%')
-            *c = '?';
-    m->cb.logger((fmiComponent)m, m->name ? m->name : MODEL_NAME, status, category, text);
-}
-
-static void say(const Instance *m, fmiStatus status, const char *category, const char *format, ...)
-{
-    va_list args;
-    va_start(args, format);
-    vsay(m, status, category, format, args);
-    va_end(args);
-}
-
-/* fmiError, after logging why (category logStatusError). */
-static fmiStatus fail(const Instance *m, const char *format, ...)
-{
-    va_list args;
-    va_start(args, format);
-    vsay(m, fmiError, "logStatusError", format, args);
-    va_end(args);
-    return fmiError;
-}
-
-/* x in the fewest digits that read back as x (0.3, not 0.29999999999999999) */
-typedef struct { char text[32]; } Number;
-static Number num(double x)
-{
-    Number n;
-    for (int digits = 1; digits <= 17; digits++) {
-        snprintf(n.text, sizeof n.text, "%.*g", digits, x);
-        if (strtod(n.text, NULL) == x)
-            break;
-    }
-    return n;
-}
-
-static int allowed(const Instance *m, const char *function, int states)
-{
-    if (m == NULL)
-        return 0; /* no instance: nobody to log to */
-    if (m->state & states)
-        return 1;
-    fail(m, "%s: not allowed in state %s of " MODEL_NAME, function, state_name(m->state));
-    return 0;
-}
+#define STATUS fmiStatus
+#define STATUS_OK fmiOK
+#define STATUS_ERROR fmiError
+#define LOGGER_ENVIRONMENT(m) ((fmiComponent)(m))
+#include "instance_log.h"
 
 static void restart(Instance *m)
 {
@@ -350,12 +303,8 @@ fmiStatus FMI(fmiDoStep)(fmiComponent c, fmiReal currentCommunicationPoint, fmiR
     (void)newStep;
     if (!allowed(m, "fmiDoStep", S_INITIALIZED))
         return fmiError;
-    if (!isfinite(t) || !isfinite(h) || h < 0.0)
-        return fail(m, "fmiDoStep: step from %s of size %s refused (finite t, h >= 0 needed)",
-                    num(t).text, num(h).text);
-    if (fabs(t - m->time) > 1e-9 * (1.0 + fabs(t)))
-        return fail(m, "fmiDoStep: communication point %s is not " MODEL_NAME "'s time %s",
-                    num(t).text, num(m->time).text);
+    if (check_step(m, "fmiDoStep", t, h) != fmiOK)
+        return fmiError;
     m->r[X] += m->r[K] * m->r[U] * h;
     m->steps += 1;
     m->time = t + h;

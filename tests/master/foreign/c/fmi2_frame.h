@@ -100,62 +100,11 @@ static const char *state_name(int state)
     }
 }
 
-/* A message through the host's logger; errors always, the rest only with debug logging on.
- * The host may treat the message as a printf format: no '%' goes out. */
-static void vsay(const Instance *m, fmi2Status status, const char *category, const char *format,
-                 va_list args)
-{
-    char text[600];
-    if (m == NULL || m->cb.logger == NULL || (status < fmi2Error && !m->logging_on))
-        return;
-    vsnprintf(text, sizeof text, format, args);
-    for (char *c = text; *c; c++)
-        if (*c == '%')
-            *c = '?';
-    m->cb.logger(m->cb.componentEnvironment, m->name ? m->name : MODEL_NAME, status, category, text);
-}
-
-static void say(const Instance *m, fmi2Status status, const char *category, const char *format, ...)
-{
-    va_list args;
-    va_start(args, format);
-    vsay(m, status, category, format, args);
-    va_end(args);
-}
-
-/* fmi2Error, after logging why (category logStatusError). */
-static fmi2Status fail(const Instance *m, const char *format, ...)
-{
-    va_list args;
-    va_start(args, format);
-    vsay(m, fmi2Error, "logStatusError", format, args);
-    va_end(args);
-    return fmi2Error;
-}
-
-/* x in the fewest digits that read back as x (0.3, not 0.29999999999999999) */
-typedef struct { char text[32]; } Number;
-static Number num(double x)
-{
-    Number n;
-    for (int digits = 1; digits <= 17; digits++) {
-        snprintf(n.text, sizeof n.text, "%.*g", digits, x);
-        if (strtod(n.text, NULL) == x)
-            break;
-    }
-    return n;
-}
-
-static int allowed(const Instance *m, const char *function, int states)
-{
-    if (m == NULL)
-        return 0; /* no instance: nobody to log to */
-    if (m->state & states)
-        return 1;
-    fail(m, "%s: not allowed in state %s of " MODEL_NAME,
-        function, state_name(m->state));
-    return 0;
-}
+#define STATUS fmi2Status
+#define STATUS_OK fmi2OK
+#define STATUS_ERROR fmi2Error
+#define LOGGER_ENVIRONMENT(m) ((m)->cb.componentEnvironment)
+#include "instance_log.h"
 
 static void restart(Instance *m)
 {
@@ -445,12 +394,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!allowed(m, "fmi2DoStep", S_STEP_COMPLETE))
         return fmi2Error;
-    if (!isfinite(t) || !isfinite(h) || h < 0.0)
-        return fail(m, "fmi2DoStep: step from %s of size %s refused (finite t, h >= 0 needed)",
-                    num(t).text, num(h).text);
-    if (fabs(t - m->time) > 1e-9 * (1.0 + fabs(t)))
-        return fail(m, "fmi2DoStep: communication point %s is not " MODEL_NAME "'s time %s",
-                    num(t).text, num(m->time).text);
+    if (check_step(m, "fmi2DoStep", t, h) != fmi2OK)
+        return fmi2Error;
     model_step(m, h);
     m->time = t + h;
     say(m, fmi2OK, "logCalls", "fmi2DoStep: stepped from %s to %s", num(t).text, num(m->time).text);
