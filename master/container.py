@@ -35,17 +35,18 @@ def container_description(plan: RunPlan, outputs: tuple[str, ...] = ()) -> dict:
               files[c.connection.end_element], c.connection.end_connector] for c in plan.couplings]
     starts = [[files[p.component], p.name, _text(p.value)] for p in plan.parameters]
     exposed = [[files[name.partition(".")[0]], name.partition(".")[2], _exposed(name)] for name in outputs]
-    return {"name": f"{plan.description.name}.fmu", "step_size": plan.experiment.step_size,
+    return {"name": f"{plan.description.run_name}.fmu", "step_size": plan.experiment.step_size,
             "fmu": sorted(set(files.values())), "link": links, "start": starts, "output": exposed}
 
 
 def write_container_folder(plan: RunPlan, out: Path, outputs: tuple[str, ...] = ()) -> Path:
-    """out/ with the scenario's FMUs and out/<scenario>.json; -> the JSON file."""
+    """out/ with the scenario's FMUs and out/<scenario>.json (a variant's: <scenario>-<variant
+    stem>.json); -> the JSON file."""
     document = container_description(plan, outputs)
     out.mkdir(parents=True, exist_ok=True)
     for component in plan.description.components:
         shutil.copyfile(component.fmu_path, out / component.fmu_path.name)
-    path = out / f"{plan.description.name}.json"
+    path = out / f"{plan.description.run_name}.json"
     path.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
     return path
 

@@ -255,7 +255,8 @@ def test_a_variants_run_goes_to_its_own_folder_by_default(twin, kit, tmp_path):
 def test_a_container_of_a_variant_has_its_fmus(twin, tmp_path):
     done = master_command("container", str(twin), "--variant", VARIANT, "--out", "c", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    document = json.loads((tmp_path / "c" / "twin.json").read_text())
+    document = json.loads((tmp_path / "c" / "twin-SystemStructure2.json").read_text())
+    assert document["name"] == "twin-SystemStructure2.fmu"  # not the default variant's container
     assert document["fmu"] == ["MtClock.fmu", "MtGain.fmu", "MtIntegrator.fmu"]
     assert ["MtGain.fmu", "k", "5.0"] in document["start"]
 
