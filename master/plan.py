@@ -265,10 +265,11 @@ def _parameters(description: SystemDescription, fmus: dict[str, FmuInterface],
                 problems.append(Problem(parameter.location, f"{parameter.component}.{parameter.name} is "
                                         f"{variable.fmi_type}, the value is {parameter.type}"))
             elif variable.fmi_type in INTEGER_RANGES and parameter.type == "Integer":
-                try:
-                    _check_range(variable, parameter.value)
+                try:  # SSV's Integer has 32 bits; an FMI 3.0 Int8 ... UInt64 has its own range
+                    parse_value("Integer", str(parameter.value), INTEGER_RANGES[variable.fmi_type])
                 except ValueError as error:
-                    problems.append(Problem(parameter.location, f"{parameter.component}.{parameter.name}: {error}"))
+                    problems.append(Problem(parameter.location, f"{parameter.component}.{parameter.name} is "
+                                            f"{variable.fmi_type}: {error}"))
             checked[parameter.component, parameter.name] = parameter
     for override in overrides:
         location = f"--set {override.component}.{override.name}"
@@ -309,13 +310,6 @@ def _is_settable_parameter(description, fmus, component: str, name: str, locatio
                                 f"type {variable.fmi_type} are not supported"))
         return False
     return True
-
-
-def _check_range(variable: Variable, value: int) -> None:
-    """ValueError unless `value` fits the variable's integer type."""
-    low, high = INTEGER_RANGES[variable.fmi_type]
-    if not low <= value <= high:
-        raise ValueError(f"{value!r} is outside the range of {variable.fmi_type} [{low}, {high}]")
 
 
 def _experiment(description: SystemDescription, options: RunOptions,

@@ -306,3 +306,40 @@ def test_an_fmi3_step_that_asks_to_terminate_ends_the_run():
 
     assert Fmi3Binary(Slave(True)).do_step(0.0, 0.1) is True
     assert Fmi3Binary(Slave(False)).do_step(0.0, 0.1) is False
+
+
+def _fmi3_fmu(*variables) -> "FmuInterface":
+    from master.fmus import FmuInterface
+    return FmuInterface(unzip_dir=Path("unused"), guid="{token}", model_identifier="f3",
+                        variables={v.name: v for v in variables}, fmi_version="3.0")
+
+
+def _fmi3_parameter(name: str, fmi_type: str, **fields):
+    from master.fmus import TYPE_CLASS, Variable
+    return Variable(name=name, value_reference=len(name), type=TYPE_CLASS.get(fmi_type, fmi_type),
+                    causality="parameter", variability="fixed", feedthrough=False, fmi_type=fmi_type, **fields)
+
+
+def test_fmi3_parameter_values_are_checked_against_their_own_types():
+    """SSV values and --set values on FMI 3.0 parameters: each integer type its own range, an
+    array or a Binary refused, an Integer accepted for a Float32 and an Enumeration."""
+    from master.description import Component, Parameter, SystemDescription
+    from master.plan import Override, _parameters
+    fmu = _fmi3_fmu(_fmi3_parameter("small", "Int8"), _fmi3_parameter("count", "UInt16"),
+                    _fmi3_parameter("gain", "Float32"), _fmi3_parameter("mode", "Enumeration"),
+                    _fmi3_parameter("blob", "Binary"), _fmi3_parameter("table", "Float64", dimensions=("3",)))
+    description = SystemDescription(
+        name="f3", root=Path("unused"), components=(Component("f", "resources/f3.fmu", Path("f3.fmu"), (), "here"),),
+        connections=(), start_time=0.0, stop_time=1.0, step=None,
+        parameters=tuple(Parameter("f", name, kind, value, f"f.ssv:{line}") for line, (name, kind, value) in enumerate(
+            [("small", "Integer", 200), ("count", "Integer", 65535), ("gain", "Integer", 3),
+             ("mode", "Integer", 2), ("table", "Real", 1.0)], start=1)))
+    problems = []
+    overrides = (Override("f", "count", "-1"), Override("f", "small", "-128"), Override("f", "blob", "00"))
+    parameters = _parameters(description, {"f": fmu}, overrides, problems)
+    assert [str(p) for p in problems] == [
+        "f.ssv:1: f.small is Int8: '200' is outside the range [-128, 127]",
+        "f.ssv:5: f.table is an array (Float64[3]): FMI 3.0 arrays are not supported, only scalars",
+        "--set f.count: '-1' is outside the range [0, 65535]",
+        "--set f.blob: f.blob is Binary: parameters of type Binary are not supported"]
+    assert {(p.name, p.value) for p in parameters} >= {("small", -128), ("count", 65535), ("gain", 3), ("mode", 2)}
