@@ -11,7 +11,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from master.cli import EXIT_OK, add_scenario_options, positive_int
+from master.cli import EXIT_OK, add_scenario_options, add_variant_option, positive_int
 from master.extensions import Extension
 
 if TYPE_CHECKING:  # the commands import what they need when they run
@@ -98,6 +98,7 @@ def _add_map(commands, common) -> None:
     parser.add_argument("scenario", type=Path, help=".ssp archive or unpacked folder")
     parser.add_argument("--variants", type=lambda text: text.split(","), metavar="NAMES",
                         help="comma-separated variant names (default: all; see docs/stability.md)")
+    add_variant_option(parser)
     parser.add_argument("--t-min", type=float, default=1e-4, help="bracket's small end (s), default 1e-4")
     parser.add_argument("--t-max", type=float, default=1e-2, help="bracket's large end (s), default 1e-2")
     parser.add_argument("--stop", type=float,
@@ -124,7 +125,7 @@ def _map(arguments: argparse.Namespace) -> int:
     from .stability_map import MAP_CSV, MapSettings, make_map
     variants = variants_named(arguments.variants) if arguments.variants else DEFAULT_VARIANTS
     settings = MapSettings(t_min=arguments.t_min, t_max=arguments.t_max, tolerance=arguments.tolerance,
-                           grid_points=arguments.grid, stop_time=arguments.stop)
+                           grid_points=arguments.grid, stop_time=arguments.stop, ssd_variant=arguments.variant)
     out = arguments.out or Path("results") / f"map_{arguments.scenario.stem}"
     lines = make_map(arguments.scenario, variants, settings, out, arguments.workers, arguments.scheduler,
                      progress=not arguments.quiet)

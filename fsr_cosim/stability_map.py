@@ -35,14 +35,16 @@ CSV_FIELDS = ("variant", "description", "overrides", "algorithm", "largest_docki
 @dataclass(frozen=True)
 class MapSettings:
     """The search of every variant: bracket ends t_min < t_max (s), relative tolerance,
-    grid points on the bracket (2: the ends) and the runs' stop time (s; None: the
-    scenario's own, which the docking contract's "to the end" refers to)."""
+    grid points on the bracket (2: the ends), the runs' stop time (s; None: the scenario's
+    own, which the docking contract's "to the end" refers to) and the SSP variant of the
+    scenario they read (an .ssd of its root; None: SystemStructure.ssd)."""
 
     t_min: float
     t_max: float
     tolerance: float
     grid_points: int
     stop_time: float | None
+    ssd_variant: str | None = None
 
 
 @dataclass(frozen=True)
@@ -73,7 +75,8 @@ def make_map(scenario: Path, variants: Sequence[Variant], settings: MapSettings,
     (tcp://HOST:PORT) is given."""
     bisect = BisectSpec("step", settings.t_min, settings.t_max, settings.tolerance, settings.grid_points)
     lines = [Line(variant.name, {}, RunRequest(scenario.resolve(), stop=settings.stop_time,
-                                               algorithm=variant.algorithm, sets=variant.overrides),
+                                               algorithm=variant.algorithm, sets=variant.overrides,
+                                               variant=settings.ssd_variant),
                   bisect.search()) for variant in variants]
     out.mkdir(parents=True, exist_ok=True)
     with dask_client(workers, scheduler) as client:

@@ -86,7 +86,13 @@ def _fail(debug: bool, error: BaseException, code: int) -> int:
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with usage errors on one line (exit code 2)."""
+    """argparse with usage errors on one line (exit code 2), and no abbreviated options: a
+    prefix of one option must not quietly stand for another (map's --variant, an SSD, is a
+    prefix of its --variants, the controller variants)."""
+
+    def __init__(self, *arguments, **options):
+        options.setdefault("allow_abbrev", False)
+        super().__init__(*arguments, **options)
 
     def error(self, message: str):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: {printable(message)} (see {self.prog} --help)\n")

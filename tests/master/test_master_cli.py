@@ -107,6 +107,12 @@ def test_pack_scenarios_from_folders_and_built_fmus(kit, chain, fmu_dir, tmp_pat
     assert "4 components" in done.stdout
 
 
+def test_an_abbreviated_option_is_refused_not_guessed(archive, tmp_path):
+    done = master_command("run", str(archive), "--algo", "jacobi", cwd=tmp_path)
+    assert done.returncode == 2
+    assert done.stderr == "master: unrecognized arguments: --algo jacobi (see master --help)\n"
+
+
 @pytest.mark.parametrize("out", ["/etc/passwd/x", "/proc/forbidden"])
 def test_an_os_error_on_the_users_path_is_bad_input_in_one_line(archive, tmp_path, out):
     done = master_command("run", str(archive), "--out", out, "--quiet", cwd=tmp_path)

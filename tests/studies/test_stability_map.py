@@ -65,6 +65,22 @@ def test_cli_map_on_a_running_scheduler(decay_scenario, decay_docks, scheduler_a
     assert "base: docks up to T=" in capsys.readouterr().out
 
 
+def test_cli_map_of_an_ssp_variant(decay_scenario, decay_docks, scheduler_address, tmp_path, capsys):
+    """--variant names the scenario's SSD (not a prefix of --variants): the runs read it."""
+    import shutil
+    scenario = shutil.copytree(decay_scenario, tmp_path / "decay")
+    (scenario / "Twin.ssd").write_text((scenario / "SystemStructure.ssd").read_text())
+    (scenario / "SystemStructure.ssd").write_text("<not an ssd")
+    arguments = ["map", str(scenario), "--variants", "base", "--t-min", str(T_MIN), "--t-max", str(T_MAX),
+                 "--stop", str(STOP), "--tolerance", "0.2", "--scheduler", scheduler_address, "--quiet"]
+    assert main([*arguments, "--out", str(tmp_path / "default")]) == 2
+    assert "SystemStructure.ssd:1" in capsys.readouterr().err
+    assert main([*arguments, "--variant", "Twin", "--out", str(tmp_path / "twin")]) == 0, capsys.readouterr().err
+    document = json.loads((tmp_path / "twin" / MAP_JSON).read_text())
+    assert document["settings"]["ssd_variant"] == "Twin"
+    assert_bracket_is_exact(document["variants"][0], 10.0, decay_docks, 0.2)
+
+
 def test_cli_map_of_docking_case2_reports_what_failing_runs_did(docking_case2, scheduler_address, tmp_path):
     # 50 ms runs cannot dock (docking is decided at 1 s); Jacobi diverges within a few steps
     code = main(["map", str(docking_case2), "--variants", "base,jacobi", "--t-min", "1e-3",
