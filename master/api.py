@@ -13,7 +13,8 @@ from collections.abc import Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from .engine import FMU_LOGGER, run
+from .engine import run
+from .fmi import FMU_LOGGER
 from .observers import Observer, SummaryWriter
 from .outcome import Outcome
 from .plan import Override, RunOptions, RunPlan, prepare

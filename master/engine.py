@@ -29,14 +29,13 @@ from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
 from .algorithms import Algorithm, algorithm_named
 from .errors import FmuStatusError
-from .fmi import FMU_LOGGER, STATUS_LABELS, FmuLog, open_binary, shared_fmu_log
+from .fmi import STATUS_LABELS, FmuLog, open_binary, shared_fmu_log
 from .fmus import Variable
 from .observers import Observer
 from .outcome import (COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, FmuFailure,
                       Outcome)
 from .plan import RunPlan
 
-__all__ = ["FMU_LOGGER", "run", "slots"]
 DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 DELAYED = "~"  # the prefix of a delayed copy's name in the value vector (never a variable name)
 

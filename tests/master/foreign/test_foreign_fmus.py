@@ -48,23 +48,23 @@ class Logs(list):
         self.append((status, (category or b"").decode(), (message or b"").decode()))
 
     def fmi1(self) -> fmi1CallbackFunctions:
-        self._logger = fmi1CallbackLoggerTYPE(lambda c, name, status, category, message:
-                                              self._log(status, category, message))
-        callbacks = fmi1CallbackFunctions()
-        callbacks.logger = self._logger
-        callbacks.allocateMemory = fmi1CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi1CallbackFreeMemoryTYPE(free)
-        self._callbacks = callbacks
-        return callbacks
+        return self._callbacks(fmi1CallbackFunctions, fmi1CallbackLoggerTYPE, fmi1CallbackAllocateMemoryTYPE,
+                               fmi1CallbackFreeMemoryTYPE)
 
     def fmi2(self) -> fmi2CallbackFunctions:
-        self._logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, message:
-                                              self._log(status, category, message))
-        callbacks = fmi2CallbackFunctions()
+        return self._callbacks(fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE,
+                               fmi2CallbackFreeMemoryTYPE)
+
+    def _callbacks(self, structure, logger_type, allocate_type, free_type):
+        """An FMI 1.0 or 2.0 callback structure (their loggers take the instance or environment,
+        the instance name, status, category, message), kept alive with this list."""
+        self._logger = logger_type(lambda _first, _name, status, category, message:
+                                   self._log(status, category, message))
+        callbacks = structure()
         callbacks.logger = self._logger
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._callbacks = callbacks
+        callbacks.allocateMemory = allocate_type(calloc)
+        callbacks.freeMemory = free_type(free)
+        self._callbacks_kept = callbacks
         return callbacks
 
     def fmi3(self, env, status, category, message):
