@@ -1,8 +1,10 @@
 """Shared fixtures: the project's FMUs built once per test session, and what FMUs log."""
 import logging
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -63,8 +65,25 @@ def fmu_messages(capfd, caplog):
     return read
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_configure(config):
+    """Every tmp_path of the session in one folder of its own (unless --basetemp names one),
+    removed when the session passes and kept, with its place printed, when it fails: a green
+    run leaves nothing in the temporary folder."""
+    if config.option.basetemp is None:
+        config.option.basetemp = tempfile.mkdtemp(prefix="fsr-tests-")
+        config.stash[_OWN_BASETEMP] = Path(config.option.basetemp)
+
+
 def pytest_sessionfinish(session, exitstatus):
     session.config.stash[_EXIT_STATUS] = int(exitstatus)
+    own = session.config.stash.get(_OWN_BASETEMP, None)
+    if own is None:
+        return
+    if exitstatus == 0:
+        shutil.rmtree(own, ignore_errors=True)
+    else:
+        print(f"\nthe failed session's temporary files are kept in {own}", file=sys.stderr)
 
 
 @pytest.hookimpl(trylast=True)
@@ -79,3 +98,4 @@ def pytest_unconfigure(config):
 
 
 _EXIT_STATUS = pytest.StashKey[int]()
+_OWN_BASETEMP = pytest.StashKey[Path]()

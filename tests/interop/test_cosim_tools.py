@@ -33,8 +33,12 @@ PARAMETER_SET = "initialValues"  # the name of every .ssv ParameterSet (ssp/make
 ENVIRONMENT = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
 
 
-def last_json(command: list[str]) -> dict:
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600, env=ENVIRONMENT)
+def last_json(command: list[str], temporary: Path) -> dict:
+    """The last line of `command`'s output as JSON; the tool's temporary files (ecos unpacks
+    every archive into one) in `temporary`, a folder of the test's."""
+    temporary.mkdir(parents=True, exist_ok=True)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600,
+                          env={**ENVIRONMENT, "TMPDIR": str(temporary)})
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout.splitlines()[-1])
 
@@ -80,23 +84,24 @@ def test_libcosim_and_ecos_agree_with_master_jacobi(scenario, archives, tmp_path
     assert parameters  # the scenario sets some: they must reach the FMUs in both tools
     integers = [name for name, value in parameters.items() if value.lstrip("-").isdigit()]
     libcosim = last_json([sys.executable, str(repository_root() / "tests" / "master" / "libcosim_run.py"),
-                          str(archive), str(steps), *integers, *Q])
+                          str(archive), str(steps), *integers, *Q], tmp_path / "libcosim")
     assert libcosim["completed"]
     for name in integers:  # libcosim applies the .ssv files itself
         assert libcosim[name][0] == int(parameters[name]), name
     assert_equal_q(ours, [t / 1e9 for t in libcosim["times_ns"]], libcosim, "libcosim")
     ecos = last_json([sys.executable, str(HERE / "ecos_run.py"), str(archive), str(steps), str(step),
-                      "--parameter-set", PARAMETER_SET, *[f"--integer={name}" for name in integers], *integers, *Q])
+                      "--parameter-set", PARAMETER_SET, *[f"--integer={name}" for name in integers], *integers, *Q],
+                     tmp_path / "ecos")
     assert len(ecos["times"]) == steps
     for name in integers:  # ecos applied the ParameterSet
         assert ecos[name][0] == int(parameters[name]), name
     assert_equal_q(ours, ecos["times"], ecos, "ecos")
 
 
-def test_ecos_runs_of_the_four_fmus_never_end_in_a_signal(archives):
+def test_ecos_runs_of_the_four_fmus_never_end_in_a_signal(archives, tmp_path):
     """With pythonfmu's binary about one such run in seven aborted at exit."""
     archive = archives["docking_case2"]
-    for _ in range(7):
+    for attempt in range(7):
         ecos = last_json([sys.executable, str(HERE / "ecos_run.py"), str(archive), "1", "0.001",
-                          "--parameter-set", PARAMETER_SET, Q[0]])
+                          "--parameter-set", PARAMETER_SET, Q[0]], tmp_path / f"ecos{attempt}")
         assert ecos["times"] == [0.001]

@@ -18,9 +18,11 @@ LQR_SOURCE = Path(__file__).resolve().parents[2] / "fmus" / "lqr" / "fsr_lqr.py"
 
 
 @pytest.fixture
-def fmu(built_fmus):
-    """instantiate(parameters) -> the LQR FMU in initialization mode (tests.support.slaves)."""
-    return lambda parameters: Loaded(built_fmus["lqr"], parameters, instance="lqr")
+def fmu(built_fmus, tmp_path_factory):
+    """instantiate(parameters) -> the LQR FMU in initialization mode (tests.support.slaves),
+    each instance extracted into a folder of its own."""
+    return lambda parameters: Loaded(built_fmus["lqr"], parameters, instance="lqr",
+                                     unzip_dir=tmp_path_factory.mktemp("lqr"))
 
 
 def sample_inputs(robot, k):

@@ -62,9 +62,12 @@ def docking_case2(archives) -> Path:
 
 
 @pytest.fixture(scope="session")
-def scheduler_address():
-    """A Dask scheduler with one worker process on loopback, as a user's cluster would be."""
+def scheduler_address(tmp_path_factory):
+    """A Dask scheduler with one worker process on loopback, as a user's cluster would be,
+    its temporary files in a folder of the session's."""
+    import dask
     from distributed import LocalCluster
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=":0") as cluster:
+    temporary = str(tmp_path_factory.mktemp("scheduler"))
+    with dask.config.set({"temporary-directory": temporary}), LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=":0", env={"TMPDIR": temporary}, local_directory=temporary) as cluster:
         yield cluster.scheduler_address

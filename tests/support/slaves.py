@@ -10,13 +10,14 @@ from fmpy.fmi2 import FMU2Slave
 class Loaded:
     """One FMU instance, instantiated with logging on and left in initialization mode with
     `parameters` applied (Integer or Real by the variable's type, vectors as name[1..n]);
-    the test calls fmu.exitInitializationMode() when it is ready."""
+    the test calls fmu.exitInitializationMode() when it is ready. The FMU is extracted into
+    `unzip_dir` (a folder of the test's, removed with it: never FMPy's own temporary one)."""
 
-    def __init__(self, path: Path, parameters=None, start_time=0.0, instance="it", unzip_dir=None):
+    def __init__(self, path: Path, parameters=None, start_time=0.0, instance="it", *, unzip_dir: Path):
         self.md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
-        unzipped = extract(str(path), unzipdir=None if unzip_dir is None else str(unzip_dir))
+        unzipped = extract(str(path), unzipdir=str(unzip_dir))
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipped,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)
         self.fmu.instantiate(loggingOn=True)  # FMPy prints the FMU's messages; tests read them

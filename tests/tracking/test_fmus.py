@@ -45,9 +45,9 @@ PIECEWISE = dict(kind=2, y0=[1.0, 2.0, 0.3], yd0=[0.1, -0.2, 0.05], n_segments=2
                                       np.array([[1.0, 0.5, 0.0], [-2.0, 0.0, 3.0]]))),
     (dict(noise_std=0.01, seed=7), Eq66Trajectory()),
 ])
-def test_target_outputs_are_the_values_at_its_time(built_fmus, parameters, trajectory):
+def test_target_outputs_are_the_values_at_its_time(built_fmus, parameters, trajectory, tmp_path):
     t0 = 0.25
-    target = Loaded(built_fmus["target"], parameters, start_time=t0)
+    target = Loaded(built_fmus["target"], parameters, start_time=t0, unzip_dir=tmp_path / "target")
     target.fmu.exitInitializationMode()
     noise = (parameters.get("noise_std", 0.0), parameters.get("seed", 0))
     outputs = lambda: np.concatenate([target.get(y, 3) for y in ("yt", "ytd", "ytdd")])  # noqa: E731
@@ -93,11 +93,11 @@ TRACKER_OUTPUTS = (("F", 6), ("u_r", 6), ("e", 3), ("ed", 3), ("V_i", 3))
 
 @pytest.mark.parametrize("settings", [dict(algorithm=1, case=1), dict(algorithm=2, case=2),
                                       dict(algorithm=2, case=1, tip_acceleration=0, eps_sat=0.5)])
-def test_tracker_matches_numpy_and_holds(built_fmus, settings):
+def test_tracker_matches_numpy_and_holds(built_fmus, settings, tmp_path):
     rng = np.random.default_rng(3)
     robot = Robot()
     law = TrackingLaw(robot, TrackerSettings(**settings))
-    tracker = Loaded(built_fmus["tracker"], settings, start_time=1.0)
+    tracker = Loaded(built_fmus["tracker"], settings, start_time=1.0, unzip_dir=tmp_path / "tracker")
     tracker.fmu.exitInitializationMode()
     assert np.all(tracker.get("F", 6) == 0.0)  # nothing is commanded before the first sample
     for k in range(4):
@@ -132,9 +132,9 @@ def test_tracker_matches_numpy_and_holds(built_fmus, settings):
     ("target", dict(kind=2, n_segments=0), "n_segments = 0"),
     ("target", dict(noise_std=-1.0), "noise_std"),
 ])
-def test_bad_parameter_is_an_error_with_a_message(built_fmus, fmu_messages, fmu, parameters, message):
+def test_bad_parameter_is_an_error_with_a_message(built_fmus, fmu_messages, fmu, parameters, message, tmp_path):
     """exitInitializationMode returns fmi2Error with the problem; every doStep is then refused."""
-    loaded = Loaded(built_fmus[fmu], parameters)
+    loaded = Loaded(built_fmus[fmu], parameters, unzip_dir=tmp_path / fmu)
     with pytest.raises(FMICallException) as raised:
         loaded.fmu.exitInitializationMode()
     assert raised.value.status == 3
@@ -145,8 +145,8 @@ def test_bad_parameter_is_an_error_with_a_message(built_fmus, fmu_messages, fmu,
     assert message in log and "fmi2DoStep: not allowed in state error" in log and "Traceback" not in log
 
 
-def test_non_finite_command_is_an_error_naming_the_time(built_fmus, fmu_messages):
-    tracker = Loaded(built_fmus["tracker"], start_time=0.125)
+def test_non_finite_command_is_an_error_naming_the_time(built_fmus, fmu_messages, tmp_path):
+    tracker = Loaded(built_fmus["tracker"], start_time=0.125, unzip_dir=tmp_path / "tracker")
     tracker.fmu.exitInitializationMode()
     inputs = tracker_inputs(np.random.default_rng(0), Robot())
     inputs["yt"] = [math.nan, 0.0, 0.0]
