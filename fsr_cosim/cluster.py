@@ -6,8 +6,12 @@ the client but the network (docs/cluster.md).
   registers a `ScenarioPlugin` per scenario: the scheduler hands it to every worker once, also
   to the workers that join or are restarted during the sweep, and each worker process unpacks
   it once per digest into a temporary folder of its own (`unpack`), where every later run of
-  that process finds it (`scenario_folder`). The runs return their summary as data; the
-  client writes the files.
+  that process finds it (`scenario_folder`), until the last plugin carrying it is removed
+  (`release`: at the end of the sweep, or when the worker closes). The runs return their
+  summary as data; the client writes the files.
+- **Nothing is left behind.** A local cluster's workers get a temporary folder of the
+  client's as theirs (TMPDIR), removed with the cluster, so that even a worker that was
+  killed in a run leaves nothing.
 - **The workers are checked first.** `check_workers` compares every worker's environment
   (fsr_cosim.environment: the project's version and sources, the Python, the libraries) with
   the client's, and raises one ClusterError naming each worker that differs and how. A worker
@@ -64,9 +68,11 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Client]:
         with Client(scheduler, set_as_default=False) as client:
             yield client
         return
-    with dask.config.set({ALLOWED_FAILURES_KEY: ALLOWED_FAILURES}), \
+    with tempfile.TemporaryDirectory(prefix="fsr-cluster-") as workers_temporary, \
+            dask.config.set({ALLOWED_FAILURES_KEY: ALLOWED_FAILURES, "temporary-directory": workers_temporary}), \
             LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                         dashboard_address=":0", env=SINGLE_THREAD_ENV) as cluster, \
+                         dashboard_address=":0", env=SINGLE_THREAD_ENV | {"TMPDIR": workers_temporary},
+                         local_directory=workers_temporary) as cluster, \
             Client(cluster, set_as_default=False) as client:
         yield client
 
@@ -110,21 +116,49 @@ def _zipped(folder: Path) -> bytes:
     return buffer.getvalue()
 
 
-#: digest -> (the temporary folder, the scenario unpacked in it), for the life of the process
-_UNPACKED: dict[str, tuple[tempfile.TemporaryDirectory, Path]] = {}
+@dataclass
+class _Unpacked:
+    """A scenario unpacked in this process: its temporary folder, the scenario's folder in
+    it, and how many holders (unpack calls not yet released) use it."""
+
+    holder: tempfile.TemporaryDirectory
+    folder: Path
+    holders: int = 0
+
+
+#: digest -> the scenario unpacked in this process, while some holder uses it
+_UNPACKED: dict[str, _Unpacked] = {}
 
 
 def unpack(payload: ScenarioPayload) -> Path:
     """The folder of `payload`'s scenario in this process, unpacked at the first call for its
-    digest (master.archive's safe unpacking); SspError or OSError if it cannot be."""
+    digest (master.archive's safe unpacking) and kept until as many `release` calls as
+    `unpack` calls; SspError or OSError if it cannot be."""
     if payload.digest not in _UNPACKED:
         holder = tempfile.TemporaryDirectory(prefix=f"fsr-scenario-{payload.digest[:12]}-")
-        archive = Path(holder.name) / f"{payload.name}.ssp"
-        archive.write_bytes(payload.data)
-        folder = unpack_archive(archive, Path(holder.name) / payload.name)
-        archive.unlink()
-        _UNPACKED[payload.digest] = (holder, folder)
-    return _UNPACKED[payload.digest][1]
+        try:
+            archive = Path(holder.name) / f"{payload.name}.ssp"
+            archive.write_bytes(payload.data)
+            folder = unpack_archive(archive, Path(holder.name) / payload.name)
+            archive.unlink()
+        except BaseException:
+            holder.cleanup()
+            raise
+        _UNPACKED[payload.digest] = _Unpacked(holder, folder)
+    unpacked = _UNPACKED[payload.digest]
+    unpacked.holders += 1
+    return unpacked.folder
+
+
+def release(digest: str) -> None:
+    """One holder of the scenario with this digest is done; the last removes its folder."""
+    unpacked = _UNPACKED.get(digest)
+    if unpacked is None:
+        return
+    unpacked.holders -= 1
+    if unpacked.holders <= 0:
+        del _UNPACKED[digest]
+        unpacked.holder.cleanup()
 
 
 #: digest -> why this process refused the scenario (ScenarioPlugin.setup), for the runs sent here
@@ -135,8 +169,16 @@ def scenario_folder(digest: str) -> Path:
     """In a worker: the folder of the scenario with this digest, which its ScenarioPlugin
     unpacked; ClusterError saying why if it did not."""
     if digest not in _UNPACKED:
-        raise ClusterError(_REFUSED.get(digest, f"worker {get_worker().address} was not given scenario {digest[:12]}"))
-    return _UNPACKED[digest][1]
+        raise ClusterError(_REFUSED.get(digest, f"{_this_process()} was not given scenario {digest[:12]}"))
+    return _UNPACKED[digest].folder
+
+
+def _this_process() -> str:
+    """"worker ADDRESS" in a Dask worker, else "this process"."""
+    try:
+        return f"worker {get_worker().address}"
+    except ValueError:
+        return "this process"
 
 
 class ScenarioPlugin(WorkerPlugin):
@@ -147,11 +189,19 @@ class ScenarioPlugin(WorkerPlugin):
     def __init__(self, payload: ScenarioPayload, expected: dict[str, str]):
         self.payload = payload
         self.expected = expected
+        self.holding = False
 
     def setup(self, worker) -> None:
         if reason := self._refusal():
             _REFUSED[self.payload.digest] = f"worker {worker.address} cannot run scenario {self.payload.name}: {reason}"
             raise ClusterError(_REFUSED[self.payload.digest])
+        self.holding = True
+
+    def teardown(self, worker) -> None:
+        """The plugin is removed (the sweep ended) or the worker closes: let the scenario go."""
+        if self.holding:
+            self.holding = False
+            release(self.payload.digest)
 
     def _refusal(self) -> str | None:
         if differences := environment.differences(environment.describe(), self.expected, "the client's"):
@@ -172,8 +222,8 @@ def plugin_name(client: Client, payload: ScenarioPayload) -> str:
 def scenarios_on_workers(client: Client, scenarios: Iterable[tuple[Path, str | None]]) -> Iterator[dict[Path, str]]:
     """Check the workers (check_workers), then carry each scenario of the (scenario, variant)
     pairs to every worker, now and for the block's duration; -> {scenario: digest} for
-    scenario_folder. The plugins are removed at the end; the unpacked folders stay for the
-    workers' later runs."""
+    scenario_folder. The plugins are removed at the end, and with them the unpacked
+    folders."""
     here = check_workers(client)
     variants: dict[Path, set[str | None]] = {}
     for scenario, variant in scenarios:

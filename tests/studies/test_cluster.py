@@ -25,8 +25,9 @@ import master
 from fsr_cosim import environment
 from fsr_cosim.build import Sources, package_name
 from fsr_cosim.cluster import (ALLOWED_FAILURES, SINGLE_THREAD_ENV, ClusterError, ScenarioPayload, dask_client,
-                               scenario_folder, scenarios_on_workers, unpack)
+                               release, scenario_folder, scenarios_on_workers, unpack)
 from fsr_cosim.runs import RunRequest
+from master.api import Override, RunOptions
 from fsr_cosim.stability import Variant
 from fsr_cosim.stability_map import MAP_CSV, MAP_JSON, MapSettings, make_map
 from fsr_cosim.sweep import run_probe, run_probe_on_worker
@@ -36,7 +37,8 @@ from master.errors import SspError
 REPO = Path(__file__).resolve().parents[2]
 LIMIT_S = 300  # each test, whole
 START_S = 120  # a scheduler or a worker to come up on this shared machine
-VARIANTS = (Variant("slow", "rate 10 /s", ("tracker.rate=10",)), Variant("fast", "rate 20 /s", ("tracker.rate=20",)))
+VARIANTS = (Variant("slow", "rate 10 /s", (Override("tracker", "rate", 10.0),)),
+            Variant("fast", "rate 20 /s", (Override("tracker", "rate", 20.0),)))
 MAP = MapSettings(t_min=0.01, t_max=0.3, tolerance=0.1, grid_points=2, stop_time=1.5)
 # the same map with runs of 1.5 s to 30 000 steps at its small end, long enough to kill a worker during one
 LONG_RUNS = MapSettings(t_min=1e-4, t_max=0.3, tolerance=0.1, grid_points=2, stop_time=3.0)
@@ -63,11 +65,15 @@ class Processes:
         self.started: list[subprocess.Popen] = []
 
     def start(self, name: str, argv: list[str], settings: dict[str, str] | None = None) -> subprocess.Popen:
-        """Start `argv` with this environment but PYTHONPATH, BLAS on one thread, and `settings`."""
+        """Start `argv` with this environment but PYTHONPATH, BLAS on one thread, a temporary
+        folder in the test's (so that a killed worker's files go with it), and `settings`."""
         inherited = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+        temporary = self.logs / f"{name}-tmp"
+        temporary.mkdir(exist_ok=True)
         with open(self.logs / f"{name}.log", "w") as log:
             process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, cwd=self.logs,
-                                       env={**inherited, **SINGLE_THREAD_ENV, **(settings or {})},
+                                       env={**inherited, **SINGLE_THREAD_ENV, "TMPDIR": str(temporary),
+                                            **(settings or {})},
                                        start_new_session=True)
         self.started.append(process)
         return process
@@ -177,6 +183,12 @@ def test_a_payload_is_unpacked_once_per_digest_with_the_files_it_was_made_of(dec
     (folder / "marker").write_text("kept")
     assert unpack(payload) == folder and (folder / "marker").is_file()  # not unpacked again
     assert scenario_folder(payload.digest) == folder
+    release(payload.digest)
+    assert folder.is_dir()  # one holder left
+    release(payload.digest)
+    assert not folder.parent.exists()
+    with pytest.raises(ClusterError, match="was not given scenario"):
+        scenario_folder(payload.digest)
 
 
 def test_differences_name_each_item_and_both_values():
@@ -213,7 +225,8 @@ def test_a_worker_that_cannot_see_the_scenario_makes_the_local_map(decay_scenari
     with connected(address, 1) as client:
         assert list(client.run(os.path.exists, str(decay_scenario)).values()) == [False]
         assert list(client.run(os.path.exists, str(REPO)).values()) == [True]
-        by_path = client.submit(run_probe, RunRequest(decay_scenario, step=0.05), pure=False).result()
+        by_path = client.submit(run_probe, RunRequest(decay_scenario, RunOptions(step_size=0.05)),
+                                pure=False).result()
         assert "no such scenario file or folder" in by_path.error  # what a path on the client's disk gets
     make_map(decay_scenario, VARIANTS, MAP, tmp_path / "cluster", scheduler=address, progress=False)
     make_map(decay_scenario, VARIANTS, MAP, tmp_path / "local", workers=2, progress=False)
@@ -345,7 +358,7 @@ def test_a_worker_with_another_environment_stops_the_map_with_one_line(make, dif
 def test_a_worker_with_another_environment_joining_later_refuses_its_runs(decay_scenario, processes, tmp_path):
     address = processes.scheduler()
     processes.worker(address, "good")
-    request = RunRequest(decay_scenario, step=0.05)
+    request = RunRequest(decay_scenario, RunOptions(step_size=0.05))
     with connected(address, 1) as client, scenarios_on_workers(client, [(decay_scenario, None)]) as digests:
         processes.worker(address, "late", python=another_version(tmp_path / "venv"))
         client.wait_for_workers(2, timeout=START_S)
