@@ -9,26 +9,25 @@ OUT_DIR/tracking_error.png.
 from __future__ import annotations
 
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from fsr_cosim.metrics import study_observers
 from fsr_cosim.runs import single_threaded_blas
-from master.api import RunOptions, prepare, run_scenario
+from master.api import RunOptions, simulate
 from master.observers import CsvWriter
+from master.outcome import COMPLETED
 from master.plotting import new_figure
 
 
 def main(scenario: Path, out: Path) -> int:
-    with tempfile.TemporaryDirectory() as workdir:
-        plan = prepare(scenario, Path(workdir), RunOptions(stop_time=1.2))
-        observers = [CsvWriter(out / "results.csv", ["tracker.e", "plant.u_tip"]), *study_observers(plan)]
-        with single_threaded_blas():
-            outcome = run_scenario(plan, out, observers)
+    def observers(plan, out):
+        return [CsvWriter(out / "results.csv", ["tracker.e", "plant.u_tip"]), *study_observers(plan)]
+    with single_threaded_blas():
+        result = simulate(scenario, RunOptions(stop_time=1.2), out=out, observers=observers)
+    outcome, tracking = result.outcome, result.metrics["tracking"]
     print(f"{outcome.status}: {outcome.message}")
-    tracking = next(o for o in observers if o.name == "tracking").metrics()
     print(f"settling time {tracking['settling_time']} s, error at 1 s {tracking['error_at_1s']['position']:.3g} m")
 
     names = np.genfromtxt(out / "results.csv", delimiter=",", max_rows=1, dtype=str)
@@ -43,7 +42,7 @@ def main(scenario: Path, out: Path) -> int:
     axes.set_ylabel("position error (m)")
     figure.savefig(out / "tracking_error.png", dpi=110)
     print(out / "tracking_error.png")
-    return 0 if outcome.status == "completed" else 1
+    return 0 if outcome.status == COMPLETED else 1
 
 
 if __name__ == "__main__":

@@ -1,5 +1,11 @@
 """The findings writer: run every scenario and study of docs/findings.md and write the
-document from their results (no number in it is typed by hand): `master findings`.
+document from their results: `master findings`.
+
+What is computed and what is typed: every table, every figure and the margins of the
+model-error paragraph (fsr_cosim.sensitivity, `elastic_margins`, `light_payload_rates`) are
+written from the runs and analyses each time; the other numbers of the running text
+(docs/findings.template.md) were read off those tables and figures when the text was written,
+and are typed there.
 
 Each run is a RunRequest in a process of its own (fsr_cosim.runs.run_apart), the stability
 map a `make_map`; the figures are drawn from the runs' results. With run=False the document
@@ -14,6 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from master.api import Override, RunOptions
+from master.outcome import COMPLETED
+
 from . import flight
 from .flight import number_text
 from .figures import bursting_figure, read_run, run_figures
@@ -21,25 +30,27 @@ from .runs import RunRequest, run_apart
 from .stability import DEFAULT_VARIANTS
 from .stability_map import MAP_JSON, MAP_PNG, MapSettings, make_map
 
-XI0_ZERO = tuple(f"plant.q0[{i}]=0" for i in range(7, 17))
+XI0_ZERO = tuple(Override("plant", f"q0[{i}]", 0.0) for i in range(7, 17))
+TIP_ACCELERATION_ON = Override("tracker", "tip_acceleration", 1)
 MAP_SETTINGS = MapSettings(t_min=1e-4, t_max=1e-2, tolerance=0.05, grid_points=2, stop_time=None)
 
 
 @dataclass(frozen=True)
 class Run:
-    """One run of the findings: a scenario, its stop time, --set overrides, step, algorithm."""
+    """One run of the findings: a scenario, its stop time, parameter overrides, step, algorithm."""
 
     name: str
     scenario: str
     what: str
     stop: float | None = None
-    sets: tuple[str, ...] = ()
+    overrides: tuple[Override, ...] = ()
     step: float | None = None
     algorithm: str | None = None
 
     def request(self, ssp: Path, out: Path) -> RunRequest:
-        return RunRequest(ssp / f"{self.scenario}.ssp", step=self.step, stop=self.stop,
-                          algorithm=self.algorithm, sets=self.sets, out=out / self.name)
+        options = RunOptions(step_size=self.step, stop_time=self.stop, algorithm=self.algorithm,
+                             overrides=self.overrides)
+        return RunRequest(ssp / f"{self.scenario}.ssp", options, out=out / self.name)
 
 
 SCENARIO_RUNS = [
@@ -50,9 +61,9 @@ SCENARIO_RUNS = [
     Run("bursting_1ms", "bursting", "original law, rigid plant, T = 1 ms", step=1e-3),
     Run("bursting_fine", "bursting", "original law, rigid plant, T = 0.1 ms", step=1e-4),
     Run("bursting_modified", "bursting", "modified law, eps_sat = 0.04 = delta_i T, rigid plant, T = 2 ms",
-        sets=("tracker.algorithm=2", "tracker.eps_sat=0.04")),
+        overrides=(Override.at("tracker.algorithm", 2), Override.at("tracker.eps_sat", 0.04))),
     Run("bursting_modified_narrow", "bursting", "modified law, eps_sat = 0.02, rigid plant, T = 2 ms",
-        sets=("tracker.algorithm=2",)),
+        overrides=(Override.at("tracker.algorithm", 2),)),
     Run("instability", "instability", "Eq. (50) compensation, T = 1 ms"),
     Run("instability_fine", "instability", "Eq. (50) compensation, T = 0.1 ms", step=1e-4, stop=0.5),
     Run("no_vibration_control", "no_vibration_control", "LQR disabled, T = 1 ms"),
@@ -60,21 +71,21 @@ SCENARIO_RUNS = [
 
 STUDY_RUNS = [
     Run("tip_acceleration", "docking_paper_T", "J_u qdd_u term on (Eq. 38), T = 1 ms", stop=2.0,
-        sets=("tracker.tip_acceleration=1",)),
+        overrides=(TIP_ACCELERATION_ON,)),
     Run("tip_acceleration_xi0", "docking_paper_T", "term on, xi(0) = 0", stop=2.0,
-        sets=("tracker.tip_acceleration=1", *XI0_ZERO)),
+        overrides=(TIP_ACCELERATION_ON, *XI0_ZERO)),
     Run("tip_acceleration_tau1ms", "docking_paper_T", "term on, low-pass tau = 1 ms", stop=2.0,
-        sets=("tracker.tip_acceleration=1", "tracker.tip_acceleration_tau=0.001")),
+        overrides=(TIP_ACCELERATION_ON, Override.at("tracker.tip_acceleration_tau", 0.001))),
     Run("tip_acceleration_tau5ms", "docking_paper_T", "term on, low-pass tau = 5 ms", stop=2.0,
-        sets=("tracker.tip_acceleration=1", "tracker.tip_acceleration_tau=0.005")),
+        overrides=(TIP_ACCELERATION_ON, Override.at("tracker.tip_acceleration_tau", 0.005))),
     Run("tip_acceleration_tau50ms", "docking_paper_T", "term on, low-pass tau = 50 ms", stop=2.0,
-        sets=("tracker.tip_acceleration=1", "tracker.tip_acceleration_tau=0.05")),
+        overrides=(TIP_ACCELERATION_ON, Override.at("tracker.tip_acceleration_tau", 0.05))),
     Run("jacobi", "docking_paper_T", "Jacobi coupling (one sample of delay), T = 1 ms", stop=2.0,
         algorithm="jacobi"),
     Run("design_M_e", "docking_paper_T", "LQR designed on M_e (Eq. 51), T = 1 ms", stop=2.0,
-        sets=("lqr.design_model=0",)),
+        overrides=(Override.at("lqr.design_model", 0),)),
     Run("design_full_star", "docking_paper_T", "LQR on M_e*, C_e*, K_e* (Eqs. 62-63), T = 1 ms", stop=2.0,
-        sets=("lqr.design_model=2",)),
+        overrides=(Override.at("lqr.design_model", 2),)),
 ]
 
 
@@ -85,7 +96,7 @@ def summary(out: Path, run: Run) -> dict:
 
 def outcome(s: dict) -> str:
     """How the run ended, in words: completed, or what stopped it and when."""
-    if s.get("status") == "completed":
+    if s.get("status") == COMPLETED:
         return f"completed ({number_text(s.get('time'))} s)"
     divergence = s.get("metrics", {}).get("divergence", {})
     if divergence.get("detected"):
@@ -147,6 +158,35 @@ def loop_gain_table() -> str:
     return "\n".join(lines)
 
 
+def elastic_margins() -> dict[str, str]:
+    """The placeholders of the model-error paragraph, computed by fsr_cosim.sensitivity on the
+    linearised sampled loop at Eq. (67) (T = 1 ms, the final scheme's LQR)."""
+    from .sensitivity import critical_ei_factor, elastic_loop_radius, robot_with, stiffness_left
+    design = robot_with(1.0)
+    softer = ", ".join(f"{elastic_loop_radius(robot_with(1.0 - d), design):.5g} at {100 * d:g} % softer"
+                       for d in (0.025, 0.1, 0.2))
+    stiffer = ", ".join(f"{elastic_loop_radius(robot_with(f), design):.4g} at {f:g} times"
+                        for f in (3.0, 10.0))
+    mu = stiffness_left(design)
+    return {"{{EI_RADIUS_DESIGN}}": f"{elastic_loop_radius(design, design):.5g}",
+            "{{EI_CRITICAL}}": f"{critical_ei_factor(0.98, 1.0):.4g}",
+            "{{STIFFNESS_LEFT}}": f"{100 * mu[0]:.2g} % and {100 * mu[1]:.2g} %",
+            "{{EI_RADII_SOFTER}}": f"{softer} per sample",
+            "{{EI_RADII_STIFFER}}": f"{stiffer} the stiffness"}
+
+
+def light_payload_rates() -> str:
+    """Eq. (64)'s spurious real eigenvalue [1/s] at 2.0 s of the linearised whole loop, with
+    the payload m3 = 0.99 kg against the design's 2 kg (fsr_cosim.sensitivity.SampledLoop)."""
+    from .sensitivity import SampledLoop, design_model_rate, robot_with
+    rates = {}
+    for m3 in (0.99, 2.0):
+        loop = SampledLoop(plant=robot_with(1.0, m3))
+        state = loop.run(loop.initial_state(), 2000)
+        rates[m3] = design_model_rate(robot_with(1.0), state.q[:6], state.qd[:6], np.zeros(6), 1)
+    return f"{rates[0.99]:.0f} /s with 0.99 kg against {rates[2.0]:.0f} /s with 2 kg"
+
+
 def map_table(out: Path) -> str:
     """The stability map that `master map` wrote into out/map, as a table."""
     path = out / "map" / MAP_JSON
@@ -193,7 +233,10 @@ def write_findings(repo: Path, out: Path, jobs: int = 2, run: bool = True) -> Pa
             .replace("{{STUDIES}}", table(STUDY_RUNS, out))
             .replace("{{LOOP_GAIN}}", loop_gain_table())
             .replace("{{MAP}}", map_table(out))
-            .replace("{{BURST_MEANS}}", burst_mean_table(out)))
+            .replace("{{BURST_MEANS}}", burst_mean_table(out))
+            .replace("{{LIGHT_PAYLOAD_RATES}}", light_payload_rates()))
+    for placeholder, value in elastic_margins().items():
+        text = text.replace(placeholder, value)
     for placeholder, rows in flight.tables(out / "flight").items():
         text = text.replace(placeholder, rows)
     document = repo / "docs" / "findings.md"

@@ -11,31 +11,36 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from master.api import CouplingOption, Override, RunOptions
+from master.plan import delay
+
 from .cluster import dask_client
 from .runs import RunRequest
-from .sweep import SWEEP_JSON, SWEEP_PNG, BisectSpec, sweep_on
+from .search import BisectSpec
+from .sweep import sweep_on
+from .sweep_files import SWEEP_JSON, SWEEP_PNG
 
 SCENARIO = "docking_case2"
-DELAY_TOLERANT = ("tracker.delay_compensation=1",)
+DELAY_TOLERANT = (Override("tracker", "delay_compensation", 1),)
 
 
 @dataclass(frozen=True)
 class Study:
     """One sweep of the flight studies: its folder name, what it asks, the options of every
-    run (--set, --delay, --rate texts; step in s), the varied keys and the bisection."""
+    run (overrides, delays, rates; step in s), the varied keys and the bisection."""
 
     name: str
     what: str
     step: float | None = None
-    sets: tuple[str, ...] = ()
-    delays: tuple[str, ...] = ()
-    rates: tuple[str, ...] = ()
-    vary: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    overrides: tuple[Override, ...] = ()
+    delays: tuple[CouplingOption, ...] = ()
+    rates: tuple[CouplingOption, ...] = ()
+    vary: tuple[tuple[str, tuple[int | float, ...]], ...] = ()
     bisect: BisectSpec | None = None
 
     def request(self, ssp: Path) -> RunRequest:
-        return RunRequest(ssp / f"{SCENARIO}.ssp", step=self.step, sets=self.sets, delays=self.delays,
-                          rates=self.rates)
+        return RunRequest(ssp / f"{SCENARIO}.ssp", RunOptions(step_size=self.step, overrides=self.overrides,
+                                                              delays=self.delays, rates=self.rates))
 
 
 EI = "plant.EI1+plant.EI2"
@@ -49,15 +54,15 @@ STUDIES = (
           bisect=BisectSpec("lqr.gain_update_period", 1e-3, 10.0)),
     Study("gain_hold_T1.25ms", "LQR gains held for a period (s), T = 1.25 ms (below the map's threshold)",
           step=1.25e-3, bisect=BisectSpec("lqr.gain_update_period", 1.25e-3, 10.0)),
-    Study("delay_tracker", "one sample of computation delay on the tracker", delays=("tracker=1",),
+    Study("delay_tracker", "one sample of computation delay on the tracker", delays=(delay("tracker", 1),),
           bisect=BisectSpec("step", *STEP_RANGE)),
-    Study("delay_lqr", "one sample of computation delay on the LQR", delays=("lqr=1",),
+    Study("delay_lqr", "one sample of computation delay on the LQR", delays=(delay("lqr", 1),),
           bisect=BisectSpec("step", *STEP_RANGE)),
     Study("delay_both", "one sample of computation delay on the tracker and the LQR",
-          delays=("tracker=1", "lqr=1"), bisect=BisectSpec("step", *STEP_RANGE)),
+          delays=(delay("tracker", 1), delay("lqr", 1)), bisect=BisectSpec("step", *STEP_RANGE)),
     Study("delay_tracker_tolerant", "one sample of delay on the tracker, the tracker predicting over it",
-          delays=("tracker=1",), sets=DELAY_TOLERANT, bisect=BisectSpec("step", *STEP_RANGE)),
-    Study("lqr_rate", "the LQR every M-th sample of the tracker's T = 1 ms", vary=(("rate:lqr", ("1", "2", "5", "10")),)),
+          delays=(delay("tracker", 1),), overrides=DELAY_TOLERANT, bisect=BisectSpec("step", *STEP_RANGE)),
+    Study("lqr_rate", "the LQR every M-th sample of the tracker's T = 1 ms", vary=(("rate:lqr", (1, 2, 5, 10)),)),
     Study("target_noise", "measurement noise on the target pose (standard deviation, m and rad)",
           bisect=BisectSpec("target.noise_std", 1e-6, 1e-2)),
 )

@@ -9,8 +9,11 @@ so that the observers run on any scenario. Definitions (docs/metrics.md):
   sample t_k (they are held over [t_k, t_k+1)); the plant's are its state at t_k+1. So the
   controllers' series are rows 1..n paired with the times t_0..t_n-1; the plant's are rows
   0..n at their own times.
-* tracking: position error |e[1..2]| (m) and orientation error |e[3]| (rad) of the tracker's
-  own diagnostics; settling_time the last sample time at which either bound is exceeded.
+* tracking: position error |e[1..2]| (m) and orientation error |e[3]| (rad), judged on the
+  truth: e = target.yt_true - plant.ye, the target's true pose (without its measurement noise)
+  less the end effector's, at every row's own time, where the run records both ("judged_on":
+  "true pose"); else the tracker's own e (its measured error: "tracker error"). settling_time
+  is the last time at which either bound is exceeded.
 * tips: |u_tip| of each arm (m): peak, final, and the largest over the last FINAL_WINDOW_S.
 * commands: peak |value| of every tracker.F and lqr.tau column (N, N m).
 * bursts: consecutive windows of BURST_WINDOW_S of command samples, see `burst_flags`.
@@ -29,7 +32,8 @@ from master.observers import Observer
 from master.outcome import COMPLETED, Outcome
 from master.plan import RunPlan
 
-from .names import COMMAND_PREFIXES, DIVERGENCE_CATEGORY, ERROR_COLUMNS, PLANT, TIP_COLUMNS
+from .names import (COMMAND_PREFIXES, DIVERGENCE_CATEGORY, END_EFFECTOR_COLUMNS, ERROR_COLUMNS, PLANT, TIP_COLUMNS,
+                    TRUE_POSE_COLUMNS)
 
 POSITION_BOUND_M = 1e-3
 ORIENTATION_BOUND_RAD = 1e-3
@@ -54,6 +58,9 @@ TIME_TOLERANCE = 1e-9  # relative to the step, for comparisons of sample times
 
 PLANT_PREFIX = f"{PLANT}."
 NO_ERROR = {"position": None, "orientation": None}
+#: the columns of the true tracking error: the target's true pose, then the end effector's
+TRUTH_COLUMNS = TRUE_POSE_COLUMNS + END_EFFECTOR_COLUMNS
+JUDGED_ON_TRUTH, JUDGED_ON_TRACKER = "true pose", "tracker error"
 
 
 class RunRecord(Observer):
@@ -71,7 +78,7 @@ class RunRecord(Observer):
         self._count = 0
 
     def columns(self, variables):
-        wanted = set(ERROR_COLUMNS) | set(TIP_COLUMNS)
+        wanted = set(ERROR_COLUMNS) | set(TRUTH_COLUMNS) | set(TIP_COLUMNS)
         return [v for v in variables if v in wanted or v.startswith(COMMAND_PREFIXES)]
 
     def on_start(self, system, variables, experiment):
@@ -104,6 +111,17 @@ class RunRecord(Observer):
         (none before the first step)."""
         times, table = self._times[:self._count], self._columns(names)
         return times[:-1], table[1:]
+
+    def tracking_errors(self) -> tuple[np.ndarray, np.ndarray, str] | None:
+        """(times (n,), errors (n, 3) [m, m, rad], what they are judged on) of the tracking
+        error: the true one (target.yt_true - plant.ye, each row at its own time) where both
+        poses are recorded, else the tracker's e (sampled); None with neither."""
+        if self.has(TRUTH_COLUMNS):
+            times, poses = self.state(TRUTH_COLUMNS)
+            return times, poses[:, :3] - poses[:, 3:], JUDGED_ON_TRUTH
+        if self.has(ERROR_COLUMNS):
+            return (*self.sampled(ERROR_COLUMNS), JUDGED_ON_TRACKER)
+        return None
 
     def commands(self) -> tuple[list[str], np.ndarray, np.ndarray]:
         """(names, times (n,), values (n, len(names))) of the recorded tracker.F and lqr.tau
@@ -140,43 +158,49 @@ class TrackingMetrics(_RecordView):
     name = "tracking"
 
     def metrics(self):
-        if not self.record.has(ERROR_COLUMNS):
+        found = self.record.tracking_errors()
+        if found is None:
             return {}
-        times, errors = self.record.sampled(ERROR_COLUMNS)
+        times, errors, judged_on = found
         completed = self.outcome is not None and self.outcome.status == COMPLETED
-        return tracking_metrics(times, errors, completed, self.step_size)
+        return tracking_metrics(times, errors, completed, self.step_size) | {"judged_on": judged_on}
 
 
 class DockingDeadline(Observer):
-    """Stops a run as soon as it can no longer dock: at the first tracker sample after
-    DOCKING_DEADLINE_S above a bound (docking needs every sample from some t <= 1 s on within
-    both). For searches (sweeps, the map), where only the verdict counts: a run it stops is
-    "stopped by observer" with a reason that starts with CANNOT_DOCK."""
+    """Stops a run as soon as it can no longer dock: at the first time after
+    DOCKING_DEADLINE_S at which the tracking error (the true one where the run has it, as
+    TrackingMetrics judges) is above a bound (docking needs every sample from some t <= 1 s on
+    within both). For searches (sweeps, the map), where only the verdict counts: a run it
+    stops is "stopped by observer" with a reason that starts with CANNOT_DOCK."""
 
     name = "deadline"
     CANNOT_DOCK = "cannot dock"
 
     def __init__(self):
         self._index = np.zeros(0, dtype=int)
+        self._truth = False
         self._step_size = 0.0
         self._previous: float | None = None  # the time of the last row
 
     def columns(self, variables):
-        return [v for v in variables if v in ERROR_COLUMNS]
+        return [v for v in variables if v in ERROR_COLUMNS or v in TRUTH_COLUMNS]
 
     def on_start(self, system, variables, experiment):
-        present = [v for v in ERROR_COLUMNS if v in variables]
-        self._index = np.array([variables.index(v) for v in present], dtype=int) \
-            if len(present) == len(ERROR_COLUMNS) else np.zeros(0, dtype=int)
+        self._truth = set(TRUTH_COLUMNS) <= set(variables)
+        watched = TRUTH_COLUMNS if self._truth else ERROR_COLUMNS
+        self._index = np.array([variables.index(v) for v in watched], dtype=int) \
+            if set(watched) <= set(variables) else np.zeros(0, dtype=int)
         self._step_size = experiment.step_size
         self._previous = None
 
     def on_step(self, time, values):
-        sample_time, self._previous = self._previous, time  # the row at t_k+1 holds the sample of t_k
+        # the true error is the row's own; the row at t_k+1 holds the tracker's sample of t_k
+        sample_time, self._previous = (time if self._truth else self._previous), time
         if not len(self._index) or sample_time is None or \
                 sample_time <= DOCKING_DEADLINE_S + TIME_TOLERANCE * self._step_size:
             return None
-        e1, e2, e3 = values[self._index]
+        watched = values[self._index]
+        e1, e2, e3 = watched[:3] - watched[3:] if self._truth else watched
         position, orientation = math.hypot(e1, e2), abs(e3)
         if position > POSITION_BOUND_M or orientation > ORIENTATION_BOUND_RAD:
             return (f"{self.CANNOT_DOCK}: the error {position:.3g} m, {orientation:.3g} rad at "

@@ -11,7 +11,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from master.cli import EXIT_OK, add_scenario_options, add_variant_option, positive_int
+from master.cli import EXIT_OK, add_scenario_options, add_variant_option, positive_int, run_options
 from master.extensions import Extension
 
 if TYPE_CHECKING:  # the commands import what they need when they run
@@ -133,7 +133,7 @@ def _map(arguments: argparse.Namespace) -> int:
         bracket = line.bracket
         print(f"{line.variant.name}: docks up to T={bracket.largest_docking!r} s, fails from "
               f"T={bracket.smallest_failing!r} s ({bracket.failing_outcome}); {len(bracket.probes)} runs"
-              + (f"; NOT MONOTONIC: docks at {[p.period for p in bracket.violations]}" if bracket.violations else ""))
+              + (f"; NOT MONOTONIC: docks at {[p.value for p in bracket.violations]}" if bracket.violations else ""))
     print(f"-> {out / MAP_CSV}")
     return EXIT_OK
 
@@ -150,27 +150,51 @@ def _add_sweep(commands, common) -> None:
                         help="values of one key; repeatable (the grid is their product)")
     parser.add_argument("--bisect", metavar="KEY=DOCKING:FAILING",
                         help="bisect KEY (log scale) from a value that docks to one that fails")
+    parser.add_argument("--sample", action="append", default=[], metavar="KEY=DIST",
+                        help="Monte Carlo: draw KEY from DIST, uniform:LO:HI, normal:MEAN:SD or choice:V1,V2,...; "
+                             "repeatable (instead of --vary and --bisect; see docs/sweeps.md)")
+    parser.add_argument("--runs", type=positive_int, default=100, help="Monte Carlo runs (default 100)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo draws (default 0)")
     _add_search_options(parser, "sweep")
     parser.set_defaults(handler=_sweep)
 
 
 def _sweep(arguments: argparse.Namespace) -> int:
     from .runs import RunRequest
-    from .sweep import SWEEP_CSV, parse_bisect, parse_vary, sweep
+    from .sweep import sweep
+    from .sweep_files import SWEEP_CSV
+    from .sweep_keys import parse_bisect, parse_vary
+    base = RunRequest(arguments.scenario.resolve(), run_options(arguments))
+    out = arguments.out or Path("results") / f"sweep_{arguments.scenario.stem}"
+    if arguments.sample:
+        return _monte_carlo(arguments, base, out)
     vary = [parse_vary(text) for text in arguments.vary]
     bisect = parse_bisect(arguments.bisect, arguments.tolerance, arguments.grid) if arguments.bisect else None
-    base = RunRequest(arguments.scenario.resolve(), step=arguments.step, stop=arguments.stop,
-                      algorithm=arguments.algorithm, sets=tuple(arguments.overrides),
-                      delays=tuple(arguments.delay), rates=tuple(arguments.rate), variant=arguments.variant)
-    out = arguments.out or Path("results") / f"sweep_{arguments.scenario.stem}"
     lines = sweep(base, vary, bisect, out, arguments.workers, arguments.scheduler, progress=not arguments.quiet)
     for line in lines:
-        bracket = line.search.bracket()
+        bracket = line.search.result()
         if bracket is None:
             print(f"{line.name}: {line.runs[0]['outcome']}")
         else:
-            print(f"{line.name}: docks at {bisect.key}={bracket['docking_edge']!r}, fails at "
-                  f"{bisect.key}={bracket['failing_edge']!r} ({bracket['failing_run']}); {len(line.runs)} runs")
+            print(f"{line.name}: docks at {bisect.key}={bracket.largest_docking!r}, fails at "
+                  f"{bisect.key}={bracket.smallest_failing!r} ({bracket.failing_outcome}); {len(line.runs)} runs")
+    print(f"-> {out / SWEEP_CSV}")
+    return EXIT_OK
+
+
+def _monte_carlo(arguments: argparse.Namespace, base, out: Path) -> int:
+    from master.errors import Problem, SspError
+
+    from .monte_carlo import monte_carlo, parse_sample
+    from .sweep_files import SWEEP_CSV
+    if arguments.vary or arguments.bisect:
+        raise SspError([Problem("--sample", "a Monte Carlo samples its keys: give no --vary or --bisect")])
+    samples = [parse_sample(text) for text in arguments.sample]
+    estimate = monte_carlo(base, samples, arguments.runs, arguments.seed, out, arguments.workers,
+                           arguments.scheduler, progress=not arguments.quiet)
+    low, high = estimate["docking_probability_interval"]
+    print(f"docked {estimate['docked']} of {estimate['runs']}: P(dock) = {estimate['docking_probability']:.4g}, "
+          f"95 % interval [{low:.4g}, {high:.4g}]")
     print(f"-> {out / SWEEP_CSV}")
     return EXIT_OK
 
@@ -179,7 +203,8 @@ def _add_findings(commands, common) -> None:
     parser = commands.add_parser(
         "findings", parents=[common], help="run the findings' scenarios and write docs/findings.md",
         description="Run every scenario and study of docs/findings.md (and the stability map), then "
-                    "write the document from their results: no number in it is typed by hand.")
+                    "write the document from their results (its tables, figures and the sensitivity "
+                    "margins; the running text's other numbers are typed in docs/findings.template.md).")
     parser.add_argument("--repo", type=Path, default=Path.cwd(), help="repository root (default .)")
     parser.add_argument("--jobs", type=positive_int, default=2, help="runs at a time (default 2)")
     parser.add_argument("--out", type=Path, help="folder of the runs (default REPO/results/findings)")

@@ -5,16 +5,14 @@ must not share a process do not)."""
 from __future__ import annotations
 
 import multiprocessing
-import tempfile
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from master.api import RunOptions, prepare, run_scenario
-from master.observers import CsvWriter, summary_document
-from master.plan import parse_coupling_option, parse_override
+from master.api import NO_OPTIONS, RunOptions, RunResult, simulate
+from master.observers import CsvWriter
 
 RESULTS_FILE = "results.csv"
 
@@ -32,55 +30,47 @@ def single_threaded_blas():
 
 @dataclass(frozen=True)
 class RunRequest:
-    """One run: the scenario (.ssp or folder), the options as on the command line (None:
-    the scenario's; `variant` as --variant), --set texts INSTANCE.PARAM=VALUE, --delay and --rate texts INSTANCE=N,
-    the output folder with the CSV
-    columns to write (patterns as --output; None: no CSV) or None for no files at all,
-    whether the run has the study metrics (which stop a diverging run), and whether it stops
-    as soon as it can no longer dock (metrics.DockingDeadline: for searches)."""
+    """One run of a study: the scenario (.ssp or folder) and its typed options
+    (master.api.RunOptions: step, stop, algorithm, overrides, delays, rates, SSP variant; None
+    or empty: the scenario's own), the output folder with the CSV columns to write (patterns
+    as --output; None: no CSV) or None for no files at all, whether the run has the study
+    metrics (which stop a diverging run), and whether it stops as soon as it can no longer
+    dock (metrics.DockingDeadline: for searches)."""
 
     scenario: Path
-    step: float | None = None
-    stop: float | None = None
-    algorithm: str | None = None
-    sets: tuple[str, ...] = ()
-    variant: str | None = None
-    delays: tuple[str, ...] = ()
-    rates: tuple[str, ...] = ()
+    options: RunOptions = NO_OPTIONS
     out: Path | None = None
     columns: tuple[str, ...] | None = ()
     metrics: bool = True
     stop_when_undockable: bool = False
 
-    def options(self) -> RunOptions:
-        return RunOptions(step_size=self.step, stop_time=self.stop, algorithm=self.algorithm,
-                          overrides=tuple(parse_override(text) for text in self.sets),
-                          delays=tuple(parse_coupling_option("--delay", text) for text in self.delays),
-                          rates=tuple(parse_coupling_option("--rate", text) for text in self.rates),
-                          variant=self.variant)
+    def with_options(self, **changes) -> "RunRequest":
+        """This request with some of its RunOptions fields changed."""
+        return replace(self, options=replace(self.options, **changes))
 
 
-def run_here(request: RunRequest) -> dict:
-    """Run `request` in this process with the study metrics; -> the summary document (the
-    content of summary.json, which is also written when request.out is set). MasterError on
-    bad input."""
+def run_here(request: RunRequest) -> RunResult:
+    """Run `request` in this process (master.api.simulate) with the study metrics; -> its
+    RunResult (outcome, metrics, the summary.json document, also written when request.out is
+    set). MasterError on bad input."""
+    with single_threaded_blas():
+        return simulate(request.scenario, request.options, out=request.out,
+                        observers=lambda plan, out: _observers(request, plan))
+
+
+def _observers(request: RunRequest, plan) -> list:
     from .metrics import DockingDeadline, study_observers
-    with tempfile.TemporaryDirectory(prefix="fsr-run-") as workdir:
-        plan = prepare(request.scenario, Path(workdir), request.options())
-        observers = study_observers(plan) if request.metrics else []
-        if request.stop_when_undockable:
-            observers.append(DockingDeadline())
-        if request.out is not None and request.columns is not None:
-            observers.insert(0, CsvWriter(request.out / RESULTS_FILE, request.columns))
-        with single_threaded_blas():
-            outcome = run_scenario(plan, request.out, observers)
-    return summary_document(plan.description.name, plan.experiment, outcome, observers, plan.parameters,
-                            variant=plan.description.variant)
+    observers = study_observers(plan) if request.metrics else []
+    if request.stop_when_undockable:
+        observers.append(DockingDeadline())
+    if request.out is not None and request.columns is not None:
+        observers.insert(0, CsvWriter(request.out / RESULTS_FILE, request.columns))
+    return observers
 
 
-def run_apart(requests: Sequence[RunRequest], jobs: int = 1) -> list[dict]:
+def run_apart(requests: Sequence[RunRequest], jobs: int = 1) -> list[RunResult]:
     """Run each request in a fresh process (spawned, one run per process), `jobs` at a
-    time; -> their summaries, in order."""
+    time; -> their results, in order."""
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=context, max_tasks_per_child=1) as pool:
         return list(pool.map(run_here, requests))

@@ -20,12 +20,15 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from master.api import RunOptions
 from master.plotting import DPI, new_figure
 
 from .cluster import dask_client
 from .runs import RunRequest
-from .stability import Bracket, Variant
-from .sweep import BisectSpec, Line, run_lines
+from .search import BisectSpec, Bracket, Probe
+from .stability import Variant
+from .sweep import run_lines
+from .sweep_lines import Line
 
 MAP_JSON, MAP_CSV, MAP_PNG = "stability_map.json", "stability_map.csv", "stability_map.png"
 CSV_FIELDS = ("variant", "description", "overrides", "algorithm", "largest_docking_T_s",
@@ -59,11 +62,16 @@ class VariantMap:
         bracket = self.bracket
         variant = self.variant
         return {"variant": variant.name, "description": variant.description,
-                "overrides": list(variant.overrides), "algorithm": variant.algorithm,
+                "overrides": [str(o) for o in variant.overrides], "algorithm": variant.algorithm,
                 "largest_docking_T_s": bracket.largest_docking,
                 "smallest_failing_T_s": bracket.smallest_failing, "failing_run": bracket.failing_outcome,
-                "runs": len(bracket.probes), "violations": [asdict(p) for p in bracket.violations],
-                "probes": [asdict(p) for p in bracket.probes]}
+                "runs": len(bracket.probes), "violations": [_probe(p) for p in bracket.violations],
+                "probes": [_probe(p) for p in bracket.probes]}
+
+
+def _probe(probe: Probe) -> dict:
+    """A probe of the map as JSON data: the period T (s), the verdict, what the run did."""
+    return {"period": probe.value, "docks": probe.docks, "outcome": probe.outcome}
 
 
 def make_map(scenario: Path, variants: Sequence[Variant], settings: MapSettings, out: Path,
@@ -74,14 +82,13 @@ def make_map(scenario: Path, variants: Sequence[Variant], settings: MapSettings,
     LocalCluster of `workers` processes (default: the machine's cores) unless `scheduler`
     (tcp://HOST:PORT) is given."""
     bisect = BisectSpec("step", settings.t_min, settings.t_max, settings.tolerance, settings.grid_points)
-    lines = [Line(variant.name, {}, RunRequest(scenario.resolve(), stop=settings.stop_time,
-                                               algorithm=variant.algorithm, sets=variant.overrides,
-                                               variant=settings.ssd_variant),
-                  bisect.search()) for variant in variants]
+    lines = [Line(variant.name, {}, RunRequest(scenario.resolve(), RunOptions(
+        stop_time=settings.stop_time, algorithm=variant.algorithm, overrides=variant.overrides,
+        variant=settings.ssd_variant)), bisect.search()) for variant in variants]
     out.mkdir(parents=True, exist_ok=True)
     with dask_client(workers, scheduler) as client:
         run_lines(client, lines, bisect.key, out, "stability map", progress)
-    maps = [VariantMap(variant, line.search.bisection.result()) for variant, line in zip(variants, lines)]
+    maps = [VariantMap(variant, line.search.result()) for variant, line in zip(variants, lines)]
     write_map(maps, scenario, settings, out)
     return maps
 
@@ -100,7 +107,7 @@ def write_map(lines: Sequence[VariantMap], scenario: Path, settings: MapSettings
         for line in lines:
             row = line.as_dict()
             writer.writerow({**{key: row[key] for key in CSV_FIELDS},
-                             "overrides": " ".join(line.variant.overrides),
+                             "overrides": " ".join(str(o) for o in line.variant.overrides),
                              "violations": " ".join(repr(p["period"]) for p in row["violations"])})
     _plot(lines, scenario.stem, settings, out / MAP_PNG)
 

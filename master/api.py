@@ -1,28 +1,70 @@
-"""The master as a Python library: prepare a plan from a scenario, run it with observers.
+"""The master as a Python library: run a scenario file with typed options and observers.
 
-    from master.api import RunOptions, prepare, run_scenario
-    plan = prepare(Path("build/ssp/docking_case2.ssp"), workdir, RunOptions(step_size=1e-3))
-    outcome = run_scenario(plan, Path("results/docking_case2"), [CsvWriter(...)])
+    from master.api import Override, RunOptions, simulate
+    result = simulate(Path("build/ssp/docking_case2.ssp"),
+                      RunOptions(step_size=1e-3, overrides=(Override("plant", "EI1", 8000.0),)),
+                      out=Path("results/docking_case2"),
+                      observers=lambda plan, out: [CsvWriter(out / "results.csv")])
+    result.outcome.status == COMPLETED, result.metrics
 
-The CLI, the studies and the tests run scenarios through `run_scenario`.
+`simulate` is the one way a run is made: the CLI's `master run` and the studies' runs
+(fsr_cosim.runs) both go through it. Underneath, `prepare` reads and validates a scenario
+into a RunPlan and `run_scenario` runs a plan, for callers that hold the plan themselves.
 """
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+import tempfile
+from collections.abc import Callable, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
+from .description import CouplingOption
 from .engine import run
 from .fmi import FMU_LOGGER
-from .observers import Observer, SummaryWriter
+from .observers import Observer, SummaryWriter, summary_document
 from .outcome import Outcome
 from .plan import Override, RunOptions, RunPlan, prepare
 
-__all__ = ["FMU_LOG_FILE", "Outcome", "Override", "RunOptions", "RunPlan", "SUMMARY_FILE", "prepare",
-           "run_scenario"]
+__all__ = ["FMU_LOG_FILE", "CouplingOption", "Outcome", "Override", "RunOptions", "RunPlan", "RunResult",
+           "SUMMARY_FILE", "prepare", "run_scenario", "simulate"]
 
 SUMMARY_FILE, FMU_LOG_FILE = "summary.json", "fmu.log"
+NO_OPTIONS = RunOptions()
+
+#: the observers of a run, made once its plan is known: (plan, output folder or None) -> observers
+ObserverFactory = Callable[[RunPlan, "Path | None"], Sequence[Observer]]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """A finished run: how it ended (`outcome`), what each observer measured (`metrics`, by
+    observer name, as in summary.json), the whole summary document, the run's name
+    (SystemDescription.run_name) and its output folder (None: it wrote no files)."""
+
+    outcome: Outcome
+    metrics: dict[str, dict]
+    summary: dict
+    run_name: str
+    out: Path | None
+
+
+def simulate(scenario: Path, options: RunOptions = NO_OPTIONS, *,
+             out: Path | Callable[[RunPlan], Path] | None = None,
+             observers: ObserverFactory | None = None) -> RunResult:
+    """Read and validate `scenario` (.ssp or folder) with `options` in a temporary folder of
+    its own (removed afterwards), make its observers, run it and return the result. `out` is
+    the output folder or a function of the plan giving it (None: no files; see run_scenario
+    for what goes there). SspError (bad input) before any FMU is instantiated."""
+    with tempfile.TemporaryDirectory(prefix="master-") as workdir:
+        plan = prepare(scenario, Path(workdir), options)
+        folder = out(plan) if callable(out) else out
+        chosen = list(observers(plan, folder)) if observers is not None else []
+        outcome = run_scenario(plan, folder, chosen)
+    summary = summary_document(plan.description.name, plan.experiment, outcome, chosen, plan.parameters,
+                               variant=plan.description.variant)
+    return RunResult(outcome, summary["metrics"], summary, plan.description.run_name, folder)
 
 
 def run_scenario(plan: RunPlan, out: Path | None = None, observers: Sequence[Observer] = ()) -> Outcome:

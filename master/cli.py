@@ -202,20 +202,22 @@ def run_options(arguments: argparse.Namespace):
 
 
 def _run(arguments: argparse.Namespace, extensions) -> int:
-    from .api import run_scenario
+    from .api import simulate
     from .extensions import run_observers
     from .observers import CsvWriter, PlotWriter, Progress
     from .outcome import COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER
-    from .plan import prepare
-    with tempfile.TemporaryDirectory(prefix="master-") as workdir:
-        plan = prepare(arguments.scenario, Path(workdir), run_options(arguments))
-        out = arguments.out or Path("results") / plan.description.run_name
-        observers = [CsvWriter(out / RESULTS_FILE, arguments.output, arguments.every),
-                     Progress(quiet=arguments.quiet), *run_observers(plan, extensions)]
+
+    def observers(plan, out: Path):
+        chosen = [CsvWriter(out / RESULTS_FILE, arguments.output, arguments.every),
+                  Progress(quiet=arguments.quiet), *run_observers(plan, extensions)]
         if arguments.plot:
-            observers.append(PlotWriter(out, arguments.plot, arguments.every))
-        outcome = run_scenario(plan, out, observers)
-    print(f"{plan.description.run_name}: {outcome.status}: {outcome.message} -> {out}")
+            chosen.append(PlotWriter(out, arguments.plot, arguments.every))
+        return chosen
+
+    result = simulate(arguments.scenario, run_options(arguments), observers=observers,
+                      out=lambda plan: arguments.out or Path("results") / plan.description.run_name)
+    outcome, out = result.outcome, result.out
+    print(f"{result.run_name}: {outcome.status}: {outcome.message} -> {out}")
     if outcome.status != COMPLETED:
         print(f"master: {outcome.message}", file=sys.stderr)
     if outcome.status == INTERRUPTED:

@@ -66,11 +66,12 @@ class Parameter:
 
 @dataclass(frozen=True)
 class CouplingOption:
-    """A --delay INSTANCE=D or --rate INSTANCE=M, the number still text; `location` names
-    where it was given (the option, or the SSD annotation's file:line)."""
+    """A --delay INSTANCE=D or --rate INSTANCE=M: `value` the number, or its text as the
+    command line or an SSD annotation gives it (checked when the plan is prepared);
+    `location` names where it was given (the option, or the SSD annotation's file:line)."""
 
     component: str
-    text: str
+    value: int | str
     location: str
 
 

@@ -7,13 +7,16 @@ model descriptions, the experiment (start, stop, step) and the algebraic loops.
 from __future__ import annotations
 
 import math
+import numbers
 from collections import Counter
 from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
 from .algorithms import ALGORITHMS, AlgebraicLoopError, Edge, algorithm_named
-from .description import Connection, CouplingOption, Parameter, SystemDescription
+from .description import Connection, CouplingOption, Parameter, ParameterValue, SystemDescription
 from .errors import Problem, SspError
 from .fmus import INTEGER_RANGES, FmuInterface, Variable, load_fmu
 from .ssp import OSP_ANNOTATION, open_scenario, parse_value, read_system, read_system_leniently
@@ -28,20 +31,45 @@ ACCEPTED_VALUES = {"Real": ("Real", "Integer"), "Enumeration": ("Integer",)}
 
 @dataclass(frozen=True)
 class Override:
-    """A --set INSTANCE.PARAM=VALUE, the value still text until the FMU gives its type."""
+    """A parameter value that wins over the SSP's: `value` typed (float, int, bool, str), or
+    text as the command line's --set gives it, read by the type of the FMU's variable. Either
+    is checked against that type and its range when the plan is prepared."""
 
     component: str
     name: str
-    text: str
+    value: ParameterValue
+
+    @classmethod
+    def at(cls, target: str, value: ParameterValue) -> "Override":
+        """The override of ``INSTANCE.PARAM`` `target`; SspError for another shape."""
+        component, dot, name = target.partition(".")
+        if not (dot and component and name):
+            raise SspError([Problem(target, "expected INSTANCE.PARAM")])
+        return cls(component, name, value)
+
+    def __str__(self) -> str:
+        return f"{self.component}.{self.name}={value_text(self.value)}"
+
+
+def value_text(value: ParameterValue) -> str:
+    """A value as text that parse_value reads back as the same value (bools as true/false)."""
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    return str(value)
 
 
 def parse_override(text: str) -> Override:
-    """``INSTANCE.PARAM=VALUE`` as an Override; SspError when it has another shape."""
+    """``INSTANCE.PARAM=VALUE`` (--set) as an Override of the text VALUE; SspError when it
+    has another shape."""
     target, equals, value = text.partition("=")
     component, dot, name = target.partition(".")
     if not (equals and dot and component and name):
         raise SspError([Problem(f"--set {text}", "expected INSTANCE.PARAM=VALUE")])
-    return Override(component=component, name=name, text=value)
+    return Override(component=component, name=name, value=value)
 
 
 def parse_coupling_option(option: str, text: str) -> CouplingOption:
@@ -49,7 +77,17 @@ def parse_coupling_option(option: str, text: str) -> CouplingOption:
     component, equals, number = text.partition("=")
     if not (equals and component and number):
         raise SspError([Problem(f"{option} {text}", "expected INSTANCE=N")])
-    return CouplingOption(component=component, text=number, location=f"{option} {text}")
+    return CouplingOption(component=component, value=number, location=f"{option} {text}")
+
+
+def delay(component: str, samples: int) -> CouplingOption:
+    """`component`'s outputs reach their readers `samples` steps later (as --delay)."""
+    return CouplingOption(component, samples, f"delay {component}={samples}")
+
+
+def rate(component: str, multiple: int) -> CouplingOption:
+    """`component` steps every `multiple`-th base step (as --rate)."""
+    return CouplingOption(component, multiple, f"rate {component}={multiple}")
 
 
 @dataclass(frozen=True)
@@ -276,7 +314,7 @@ def _parameters(description: SystemDescription, fmus: dict[str, FmuInterface],
         if _is_settable_parameter(description, fmus, override.component, override.name, location, problems):
             variable = fmus[override.component].variables[override.name]
             try:
-                value = parse_value(variable.type, override.text, INTEGER_RANGES.get(variable.fmi_type))
+                value = parse_value(variable.type, value_text(override.value), INTEGER_RANGES.get(variable.fmi_type))
             except ValueError as error:
                 problems.append(Problem(location, str(error)))
                 continue
@@ -357,6 +395,16 @@ def algorithm_choice(description: SystemDescription, chosen: str | None = None) 
     return DEFAULT_ALGORITHM, "default"
 
 
+def _whole_number(value: int | str) -> int | None:
+    """An integer, or the text of one; None for anything else (a bool or a float included)."""
+    if isinstance(value, str):
+        try:
+            return int(value)
+        except ValueError:
+            return None
+    return int(value) if isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)) else None
+
+
 def _coupling_numbers(description: SystemDescription, kind: str, given: tuple[CouplingOption, ...],
                       smallest: int, problems: list[Problem]) -> dict[str, int]:
     """{instance: N} of the SSD annotation's `kind` (delay or rate), then the options', which
@@ -368,12 +416,9 @@ def _coupling_numbers(description: SystemDescription, kind: str, given: tuple[Co
         if description.component(option.component) is None:
             problems.append(Problem(option.location, f"{option.component!r}: unknown component"))
             continue
-        try:
-            number = int(option.text)
-        except ValueError:
-            number = None
+        number = _whole_number(option.value)
         if number is None or number < smallest:
-            problems.append(Problem(option.location, f"{kind} {option.text!r} must be an integer >= {smallest}"))
+            problems.append(Problem(option.location, f"{kind} {option.value!r} must be an integer >= {smallest}"))
             continue
         numbers[option.component] = number
     return {name: number for name, number in numbers.items() if number != smallest}

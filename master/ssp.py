@@ -27,6 +27,7 @@ from pathlib import Path, PurePosixPath
 
 from lxml import etree
 
+from .algorithms import ALGORITHMS
 from .archive import CheckedArchive
 from .description import (DEFAULT_VARIANT, Component, Connection, Connector, CouplingOption, Parameter,
                           ParameterValue, StepSetting, SystemDescription)
@@ -40,7 +41,6 @@ MASTER_NS = "urn:fsr-cosim:master:1"
 OSP_ANNOTATION = "com.opensimulationplatform"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
-ALGORITHM_NAMES = ("gauss-seidel", "jacobi")
 VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
 INTEGER_MIN, INTEGER_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
@@ -430,8 +430,8 @@ class _SsdReader:
         if math.isfinite(step) and step <= 0:
             self.problem(element, f"{attribute} {step!r} must be > 0")
         algorithm = element.get("algorithm")
-        if algorithm is not None and algorithm not in ALGORITHM_NAMES:
-            self.problem(element, f"algorithm {algorithm!r} is not one of {', '.join(ALGORITHM_NAMES)}")
+        if algorithm is not None and algorithm not in ALGORITHMS:
+            self.problem(element, f"algorithm {algorithm!r} is not one of {', '.join(sorted(ALGORITHMS))}")
         delays, rates = self.couplings([e for e in element if e.tag == f"{{{MASTER_NS}}}Coupling"])
         return StepSetting(step_size=step, algorithm=algorithm, location=where(self.ssd, element),
                            delays=delays, rates=rates)

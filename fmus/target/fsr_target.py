@@ -12,7 +12,9 @@ Trajectory (parameter kind):
      lasts duration[j] s with accelerations accel_x[j], accel_y[j], accel_th[j]; after the last
      segment the target coasts at the rate it has reached. At most 8 segments.
 Measurement noise: Gaussian, standard deviation noise_std on the pose (x, y [m], theta [rad]),
-a pure function of (seed, t): runs with the same seed repeat exactly.
+a pure function of (seed, t): runs with the same seed repeat exactly. `yt` is the measured pose
+the controllers read; `yt_true` the pose itself, without the noise, against which docking is
+judged (a quantity of the simulation, not a sensor: no controller should read it).
 """
 import numpy as np
 from pythonfmu import Fmi2Causality
@@ -52,6 +54,8 @@ class Target(ArraySlave):
         self.yt = self.real_vector("yt", 3, OUTPUT, "target pose x_t, y_t [m], theta_t [rad]")
         self.ytd = self.real_vector("ytd", 3, OUTPUT, "target rate [m/s, m/s, rad/s]")
         self.ytdd = self.real_vector("ytdd", 3, OUTPUT, "target acceleration [m/s^2, m/s^2, rad/s^2]")
+        self.yt_true = self.real_vector("yt_true", 3, OUTPUT, "true target pose x_t, y_t [m], theta_t [rad], "
+                                        "without the measurement noise (for judging docking)")
         self.start_time = 0.0
         self.trajectory = None
 
@@ -81,6 +85,7 @@ class Target(ArraySlave):
     def _publish(self, t):
         self.yt[:], self.ytd[:], self.ytdd[:] = measure(self.trajectory, t, float(self.noise_std[0]),
                                                         self.seed)
+        self.yt_true[:] = self.trajectory(t)[0]
 
     def step(self, current_time, step_size):
         self._publish(current_time + step_size)

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from fsr_cosim.runs import RunRequest, run_apart
+from master.api import RunOptions
+from master.outcome import COMPLETED
 
 pytestmark = pytest.mark.slow  # builds a container FMU and runs two hosts
 
@@ -35,9 +37,9 @@ def test_bursting_in_the_container_equals_master_jacobi(archives, tmp_path):
                          text=True, timeout=300)
     assert ran.returncode == 0, ran.stderr
     theirs = __import__("json").loads(ran.stdout.strip().splitlines()[-1])
-    summary, = run_apart([RunRequest(archive, algorithm="jacobi", stop=stop, out=tmp_path / "master",
-                                     columns=("plant.q",), metrics=False)])
-    assert summary["status"] == "completed"
+    options = RunOptions(algorithm="jacobi", stop_time=stop)
+    result, = run_apart([RunRequest(archive, options, out=tmp_path / "master", columns=("plant.q",), metrics=False)])
+    assert result.outcome.status == COMPLETED
     table = np.loadtxt(tmp_path / "master" / "results.csv", delimiter=",", skiprows=1)
     assert len(theirs["time"]) == len(table) == 51
     for column, name in enumerate(Q, start=1):

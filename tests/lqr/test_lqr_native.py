@@ -19,6 +19,8 @@ from fsr.robot import Robot, RobotParameters, paper_initial_state
 from fsr.vibration_model import DesignModel
 from fsr_cosim.figures import read_run
 from fsr_cosim.runs import RunRequest, run_apart
+from master.api import RunOptions
+from master.outcome import COMPLETED
 from master.pack import pack_scenario
 from tests.conftest import REPO
 from tests.support.slaves import Loaded
@@ -153,9 +155,9 @@ def docking(built_fmus, tmp_path_factory):
     t_k and the tracker's commands computed at t_k (held in the row of t_k+1)."""
     folder = tmp_path_factory.mktemp("docking")
     archive = pack_scenario(REPO / "ssp" / "docking_case2", built_fmus["lqr"].parent, folder / "docking.ssp")
-    summary, = run_apart([RunRequest(archive, stop=REPLAY_SECONDS, out=folder / "run",
-                                     columns=("plant.*", "tracker.u_r", "tracker.F"))])
-    assert summary["status"] == "completed"
+    result, = run_apart([RunRequest(archive, RunOptions(stop_time=REPLAY_SECONDS), out=folder / "run",
+                                    columns=("plant.*", "tracker.u_r", "tracker.F"))])
+    assert result.outcome.status == COMPLETED
     run = read_run(folder / "run")
     n = len(run.times) - 1
     inputs = {"q": run.vector("plant.q", 16)[:n], "qd": run.vector("plant.qd", 16)[:n],
@@ -197,12 +199,12 @@ def test_docking_replay_moments_equal_numpy(robot, design, kernel, docking):
     assert 0.2 < np.mean(steps[:, 0] > 0) < 0.8 and abs(np.mean(steps[:, 0] > 0) - np.mean(steps[:, 1] > 0)) < 0.1
 
 
-def test_docking_replay_fmu_equals_numpy(robot, design, kernel, built_fmus, docking):
+def test_docking_replay_fmu_equals_numpy(robot, design, kernel, built_fmus, docking, tmp_path):
     """The LQR FMU (which carries the kernel) replayed through FMPy on the manoeuvre's inputs
     gives the numpy path's outputs."""
     times, inputs = docking
     numpy_path = controller(robot, design, kernel, native=False)
-    lqr = Loaded(built_fmus["lqr"], {}, instance="lqr")
+    lqr = Loaded(built_fmus["lqr"], {}, instance="lqr", unzip_dir=tmp_path / "lqr")
     lqr.fmu.exitInitializationMode()
     for k, t in enumerate(times[:120]):
         values = sample(inputs, k)

@@ -169,6 +169,7 @@ def test_the_same_sources_give_the_same_guid_and_others_another(built, tmp_path)
     assert guid != identity(built / "fmus" / "target.fmu")[0] and digest == package_name(other / "fmus" / "fsr")[4:]
 
 
+@pytest.mark.slow  # a whole second build of every FMU and scenario
 def test_master_build_from_any_folder_takes_the_installed_sources(tmp_path):
     done = master_command("build", cwd=tmp_path)
     assert done.returncode == 0, done.stderr

@@ -81,11 +81,11 @@ def robot_run(kit, scenario: Path, out: Path, stop: float) -> tuple[str, list[st
     both load the FMUs' own packages) and libcosim (as many 1 ms steps) on `scenario`, with
     libcosim sampling every column of our CSV and the Integer parameter tracker.case;
     -> (our run's status, our CSV header and rows, libcosim's samples)."""
-    summary, = run_apart([RunRequest(scenario, algorithm="jacobi", stop=stop, out=out, metrics=False)])
+    result, = run_apart([RunRequest(scenario, RunOptions(algorithm="jacobi", stop_time=stop), out=out, metrics=False)])
     header, rows = kit.read_results(out / "results.csv")
     theirs = run_libcosim(scenario, round(stop * 1e9 / ROBOT_STEP_NS), ["tracker.case", *header[1:]],
                           ROBOT_STEP_NS)
-    return summary["status"], header, rows, theirs
+    return result.outcome.status, header, rows, theirs
 
 
 def test_libcosim_robot_scenario_as_packed(kit, built_fmus, tmp_path):

@@ -12,18 +12,23 @@ import pytest
 
 from fsr_cosim.figures import read_run
 from fsr_cosim.runs import RunRequest, run_apart
+from master.api import Override, RunOptions
+from master.outcome import COMPLETED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER
 
 pytestmark = pytest.mark.slow
 
-#: every run of this module: name -> (scenario, step, stop, --set texts)
+#: every run of this module: name -> (scenario, step, stop, overrides)
 RUNS = {
     "docking_case1": ("docking_case1", None, None, ()),
     "docking_case2": ("docking_case2", None, None, ()),
     "docking_paper_T": ("docking_paper_T", None, None, ()),
     "bursting": ("bursting", None, None, ()),
     "bursting_fine": ("bursting", 1e-4, 1.5, ()),
-    "bursting_modified": ("bursting", None, None, ("tracker.algorithm=2", "tracker.eps_sat=0.04")),
+    "bursting_modified": ("bursting", None, None, (Override("tracker", "algorithm", 2),
+                                                   Override("tracker", "eps_sat", 0.04))),
     "instability": ("instability", None, None, ()),
+    "noisy_target": ("docking_case2", None, 2.0, (Override("target", "noise_std", 1e-3),
+                                                 Override("target", "seed", 7))),
 }
 
 
@@ -31,9 +36,10 @@ RUNS = {
 def run(archives, tmp_path_factory):
     """run(name) -> (summary, out folder) of RUNS[name]; all of them computed once, together."""
     root = tmp_path_factory.mktemp("runs")
-    requests = [RunRequest(archives[scenario], step=step, stop=stop, sets=sets, out=root / name)
-                for name, (scenario, step, stop, sets) in RUNS.items()]
-    summaries = dict(zip(RUNS, run_apart(requests, jobs=2)))
+    requests = [RunRequest(archives[scenario], RunOptions(step_size=step, stop_time=stop, overrides=overrides),
+                           out=root / name)
+                for name, (scenario, step, stop, overrides) in RUNS.items()]
+    summaries = {name: result.summary for name, result in zip(RUNS, run_apart(requests, jobs=2))}
     return lambda name: (summaries[name], root / name)
 
 
@@ -45,9 +51,10 @@ def column(out: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("scenario", ["docking_case1", "docking_case2"])
 def test_docking_within_one_second_without_bursts_and_the_tips_decay(run, scenario):
     summary, _ = run(scenario)
-    assert summary["status"] == "completed" and summary["step_size"] == 1e-3
+    assert summary["status"] == COMPLETED and summary["step_size"] == 1e-3
     metrics = summary["metrics"]
     tracking = metrics["tracking"]
+    assert tracking["judged_on"] == "true pose"
     assert tracking["docked"] and tracking["settling_time"] < 1.0
     assert tracking["error_at_1s"]["position"] < 1e-3 and tracking["error_at_1s"]["orientation"] < 1e-3
     assert tracking["error_final"]["position"] < 1e-3 and tracking["error_final"]["orientation"] < 1e-3
@@ -68,14 +75,32 @@ def test_case_2_base_and_arms_follow_the_bang_bang_maneuver_of_eq_70(run):
         assert change == pytest.approx(delta, rel=0.05), index
 
 
+def test_a_noisy_target_measurement_is_judged_on_the_true_pose(run):
+    """With 1 mm / 1 mrad of noise on the target's measured pose the tracker's own error
+    stays above the bounds (it is the noise), while the true error to the target's pose,
+    yt_true - ye, docks before 1 s: docking is judged on the truth."""
+    summary, out = run("noisy_target")
+    tracking = summary["metrics"]["tracking"]
+    assert tracking["judged_on"] == "true pose" and tracking["docked"] and tracking["settling_time"] < 1.0
+    t, e1 = column(out, "tracker.e[1]")
+    _, e2 = column(out, "tracker.e[2]")
+    after = t > 1.0 + 1e-3  # the row at t_k+1 holds the sample of t_k
+    assert np.max(np.hypot(e1, e2)[after]) > 1e-3  # the measured error: noise included
+    truth = {name: column(out, name)[1] for name in ("target.yt_true[1]", "target.yt_true[2]", "plant.ye[1]",
+                                                     "plant.ye[2]")}
+    true_error = np.hypot(truth["target.yt_true[1]"] - truth["plant.ye[1]"],
+                          truth["target.yt_true[2]"] - truth["plant.ye[2]"])
+    assert np.max(true_error[t >= 1.0]) < 1e-3
+
+
 def test_the_docking_twin_at_the_paper_T_says_how_it_ended(run):
     summary, _ = run("docking_paper_T")
     assert summary["step_size"] == 1e-3
     divergence = summary["metrics"]["divergence"]
-    if summary["status"] == "completed":
+    if summary["status"] == COMPLETED:
         assert not divergence["detected"]
     else:
-        assert summary["status"] in ("stopped by observer", "stopped by FMU") and divergence["detected"]
+        assert summary["status"] in (STOPPED_BY_OBSERVER, STOPPED_BY_FMU) and divergence["detected"]
         assert divergence["time"] is not None and divergence["reason"]
 
 
@@ -100,14 +125,14 @@ def test_the_original_law_bursts_at_2_ms_near_0_7_s_and_not_at_a_fine_step(run):
 
 def test_the_modified_law_does_not_burst_at_2_ms(run):
     summary, _ = run("bursting_modified")
-    assert summary["status"] == "completed" and summary["metrics"]["bursts"]["total"] == 0
+    assert summary["status"] == COMPLETED and summary["metrics"]["bursts"]["total"] == 0
 
 
 def test_eq_50_diverges_in_the_first_step_and_eq_59_does_not(run):
     """instability is docking_case2 with Eq. (50) in place of Eq. (59)."""
     summary, _ = run("instability")
     divergence = summary["metrics"]["divergence"]
-    assert summary["status"] == "stopped by FMU" and summary["failure"]["instance"] == "plant"
+    assert summary["status"] == STOPPED_BY_FMU and summary["failure"]["instance"] == "plant"
     assert divergence["detected"] and divergence["time"] == pytest.approx(1e-3)
     assert "no longer finite" in divergence["reason"]
     assert not summary["metrics"]["tracking"]["docked"]
@@ -122,13 +147,15 @@ def test_a_process_runs_a_scenario_again_after_the_first_runs_folder_is_gone(arc
     plant runs the compiled kernel (numpy would cost 20 times as much per step)."""
     script = (
         "import json, sys\nfrom pathlib import Path\nfrom fsr_cosim.runs import RunRequest, run_here\n"
+        "from master.api import RunOptions\n"
         "for step in (1e-3, 1.25e-3):\n"
-        "    s = run_here(RunRequest(Path(sys.argv[1]), step=step, stop=1.2))\n"
-        "    print(json.dumps([s['status'], s['metrics']['tracking']['docked'], s['fmu_time_s']['plant'] / s['steps']]))\n")
+        "    r = run_here(RunRequest(Path(sys.argv[1]), RunOptions(step_size=step, stop_time=1.2)))\n"
+        "    print(json.dumps([r.outcome.status, r.metrics['tracking']['docked'],\n"
+        "                      r.outcome.fmu_time_s['plant'] / r.outcome.steps]))\n")
     done = subprocess.run([sys.executable, "-c", script, str(archives["docking_case2"])],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     (first_status, first_docked, first_plant), (second_status, second_docked, second_plant) = (
         json.loads(line) for line in done.stdout.splitlines())
-    assert first_status == second_status == "completed" and first_docked and second_docked
+    assert first_status == second_status == COMPLETED and first_docked and second_docked
     assert second_plant < 5 * first_plant

@@ -19,7 +19,7 @@ from master.cli import main
 from master.observers import Observer, SummaryWriter
 from master.outcome import COMPLETED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, FmuFailure, Outcome
 from master.pack import pack_scenario
-from master.plan import Experiment, RunOptions, prepare
+from master.plan import Experiment, Override, RunOptions, prepare
 
 REPO_SSP = repository_root() / "ssp"
 T = 1e-3
@@ -153,6 +153,46 @@ def test_the_deadline_stops_a_run_at_its_first_sample_above_a_bound_after_1s():
     assert feed([DockingDeadline()], calm, step) == []
 
 
+TRUTH_VARIABLES = [*VARIABLES, "target.yt_true[1]", "target.yt_true[2]", "target.yt_true[3]",
+                   "plant.ye[1]", "plant.ye[2]", "plant.ye[3]"]
+
+
+def feed_truth(observers, rows, step=T):
+    """feed() with the target's true pose and the end effector's pose after VARIABLES."""
+    experiment = Experiment(0.0, step * (len(rows) - 1), step, len(rows) - 1, "gauss-seidel")
+    for observer in observers:
+        observer.on_start(None, TRUTH_VARIABLES, experiment)
+    return [r for k, row in enumerate(rows) for o in observers if (r := o.on_step(k * step, np.asarray(row, float)))]
+
+
+def test_docking_is_judged_on_the_true_pose_where_the_run_has_it_not_on_the_noisy_measurement():
+    """The tracker's measured error is 5e-3 m throughout (noise), the true one yt_true - ye is
+    above the bound only in the rows at 0 and 1 sample (state columns: each row at its own
+    time): the run docks, settling at T, and the deadline lets it run."""
+    rows = []
+    for k in range(11):
+        true_error = 2e-3 if k <= 1 else 1e-4
+        rows.append([0, 5e-3, 0, 0, 0, 0, 0, 3.0 + true_error, -1.0, 0.5, 3.0, -1.0, 0.5 + 0.5 * true_error])
+    observers = metric_observers(TIP_BOUND)
+    assert feed_truth([*observers, DockingDeadline()], rows, 0.2) == []
+    for observer in observers:
+        observer.on_end(outcome(time=2.0))
+    tracking = {o.name: o.metrics() for o in observers}["tracking"]
+    assert tracking["judged_on"] == "true pose" and tracking["docked"]
+    assert tracking["settling_time"] == pytest.approx(0.2)
+    assert tracking["error_final"] == {"position": pytest.approx(1e-4), "orientation": pytest.approx(5e-5)}
+
+
+def test_the_deadline_on_the_truth_reads_each_row_at_its_own_time():
+    """With the true pose there is no sample lag: an error in the row at 1.1 s stops the run
+    there, one in the row at 1 s does not."""
+    def rows(last_above):
+        return [[0, 0, 0, 0, 0, 0, 0, 1.0 + (2e-3 if k <= last_above else 0.0), 0, 0, 1.0, 0, 0] for k in range(20)]
+    reasons = feed_truth([DockingDeadline()], rows(11), 0.1)
+    assert len(reasons) == 1 and "at t = 1.1 s" in reasons[0]
+    assert feed_truth([DockingDeadline()], rows(10), 0.1) == []
+
+
 def test_divergence_stops_at_the_tip_bound_or_a_non_finite_value():
     tips = DivergenceDetector(tip_bound=0.05)
     reasons = feed([tips], [[0, 0, 0, 0, 0.01 * k, 0, 0] for k in range(10)])
@@ -220,9 +260,11 @@ def test_an_observer_divergence_stops_the_run_cleanly(scenarios, tmp_path):
 
 def test_report_draws_the_paper_figures_from_run_folders(scenarios, tmp_path):
     docking, discrete, fine = tmp_path / "docking", tmp_path / "discrete", tmp_path / "fine"
-    run_here(RunRequest(scenarios["docking_case2"], stop=0.02, sets=("plant.L0=3",), out=docking))
+    run_here(RunRequest(scenarios["docking_case2"], RunOptions(stop_time=0.02, overrides=(Override("plant", "L0", 3.0),)),
+                        out=docking))
     for folder, step in ((discrete, 2e-3), (fine, 5e-4)):
-        run_here(RunRequest(scenarios["bursting"], step=step, stop=0.1, out=folder, columns=("tracker.F",)))
+        run_here(RunRequest(scenarios["bursting"], RunOptions(step_size=step, stop_time=0.1), out=folder,
+                            columns=("tracker.F",)))
     assert plant_robot(read_run(docking)).parameters.L0 == 3.0  # the run's robot, not the default
     figures = tmp_path / "figures"
     assert main(["report", str(docking), str(discrete), "--bursting", str(discrete), str(fine),

@@ -11,6 +11,7 @@ from master.cli import main
 
 pytestmark = pytest.mark.slow
 from fsr_cosim.stability import DEFAULT_VARIANTS, Variant
+from master.plan import Override
 from fsr_cosim.stability_map import MAP_CSV, MAP_JSON, MAP_PNG, MapSettings, make_map
 
 T_MIN, T_MAX, STOP = 0.01, 0.3, 1.5
@@ -26,8 +27,8 @@ def assert_bracket_is_exact(line: dict, rate: float, docks, tolerance: float) ->
 
 
 def test_local_cluster_map_of_two_variants(decay_scenario, decay_docks, tmp_path):
-    variants = (Variant("slow", "rate 10 /s", ("tracker.rate=10",)),
-                Variant("fast", "rate 20 /s", ("tracker.rate=20",)))
+    variants = (Variant("slow", "rate 10 /s", (Override("tracker", "rate", 10.0),)),
+                Variant("fast", "rate 20 /s", (Override("tracker", "rate", 20.0),)))
     # stop_time None: the scenario's own stopTime, 1.5 s (= STOP)
     settings = MapSettings(t_min=T_MIN, t_max=T_MAX, tolerance=0.1, grid_points=2, stop_time=None)
     lines = make_map(decay_scenario, variants, settings, tmp_path, workers=2, progress=False)
@@ -97,14 +98,14 @@ def test_cli_map_of_docking_case2_reports_what_failing_runs_did(docking_case2, s
 
 def test_every_default_variant_is_a_valid_run_of_docking_case2(docking_case2, capsys):
     for variant in DEFAULT_VARIANTS:
-        argv = ["validate", str(docking_case2), *[a for s in variant.overrides for a in ("--set", s)]]
+        argv = ["validate", str(docking_case2), *[a for o in variant.overrides for a in ("--set", str(o))]]
         argv += ["--algorithm", variant.algorithm] if variant.algorithm else []
         assert main(argv) == 0, (variant.name, capsys.readouterr())
 
 
 def test_a_variant_setting_an_unknown_parameter_stops_the_map(decay_scenario, tmp_path):
     settings = MapSettings(t_min=T_MIN, t_max=T_MAX, tolerance=0.1, grid_points=2, stop_time=STOP)
-    from fsr_cosim.stability import StabilityError
-    with pytest.raises(StabilityError, match="tracker.nope"):
-        make_map(decay_scenario, (Variant("bad", "", ("tracker.nope=1",)),), settings, tmp_path,
+    from fsr_cosim.sweep import SweepError
+    with pytest.raises(SweepError, match="tracker.nope"):
+        make_map(decay_scenario, (Variant("bad", "", (Override("tracker", "nope", 1),)),), settings, tmp_path,
                  workers=1, progress=False)
