@@ -58,6 +58,7 @@ def test_target_outputs_are_the_values_at_its_time(built_fmus, parameters, traje
         t_k = t0 + k * T
         target.fmu.doStep(currentCommunicationPoint=t_k, communicationStepSize=T)
         np.testing.assert_array_equal(outputs(), expected(t_k + T))  # the values at its new time
+        np.testing.assert_array_equal(target.get("yt_true", 3), trajectory(t_k + T)[0])  # the pose, no noise
         if parameters.get("noise_std"):  # the noise of t_k+1 however the host rounds its time
             grid_time = t0 + (k + 1) * T
             drawn = outputs()[:3] - trajectory(t_k + T)[0]
