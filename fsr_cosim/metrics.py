@@ -1,4 +1,4 @@
-"""The run metrics of SPEC section 5, as observers of the master: summary.json["metrics"].
+"""The run metrics of docs/metrics.md, as observers of the master: summary.json["metrics"].
 
 `metric_observers()` gives the observers ``tracking``, ``tips``, ``commands``, ``bursts`` and
 ``divergence`` (plus the ``RunRecord`` they read, which reports nothing). Each works on the

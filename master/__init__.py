@@ -1,2 +1,3 @@
-"""Fixed-step co-simulation master for the flexible space robot FMUs, reading SSP 1.0."""
+"""A generic fixed-step co-simulation master on FMPy: FMI 1.0, 2.0 and 3.0 co-simulation FMUs
+described by SSP 1.0 (archives or folders, with variants); it names nothing of any project."""
 __version__ = "0.1.0"

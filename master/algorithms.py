@@ -34,10 +34,12 @@ class Stepper(Protocol):
 
 @dataclass(frozen=True)
 class Edge:
-    """A connection between instances: `sampled` when the start output is a value computed
-    from the inputs of its own step (or its FMU has no inputs), so its consumer must step
-    after it; otherwise the output is a state one step ahead, so its consumer should step
-    before it (a preference, dropped where it would contradict a sampled edge)."""
+    """A connection between instances: `sampled` when the start output is computed from the
+    inputs of its own step (it declares a dependency on an input, and its FMU has inputs), so
+    its consumer must step after it; otherwise (an FMU without inputs, or an output that
+    depends on none) the output is a state at the FMU's own time, read before it steps again,
+    so its consumer should step before it (a preference, dropped where it would contradict a
+    sampled edge)."""
 
     start: str
     end: str

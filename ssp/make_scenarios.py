@@ -1,4 +1,4 @@
-"""Write the robot scenarios of SPEC section 5 into ssp/<name>/ (SystemStructure.ssd and one
+"""Write the robot scenarios (what each must show: docs/findings.md) into ssp/<name>/ (SystemStructure.ssd and one
 .ssv file per component whose parameters differ from the FMU's defaults).
 
 All scenarios but free_vibration (the plant alone) share one wiring of the four FMUs (the

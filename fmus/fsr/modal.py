@@ -1,7 +1,7 @@
 """Admissible functions of the flexible arms, Eq. (12), and their integrals.
 
 phi_k(x) = cosh(l x/L) - cos(l x/L) - s (sinh(l x/L) - sin(l x/L)), five per arm, used
-unnormalised (SPEC section 2). Near x = L the hyperbolic terms nearly cancel (1 - s is as
+unnormalised (Eq. 12). Near x = L the hyperbolic terms nearly cancel (1 - s is as
 small as 8e-4), so they are evaluated as
 
     cosh z - s sinh z = ((1 - s) e^z + (1 + s) e^-z) / 2,

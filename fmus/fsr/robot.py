@@ -1,4 +1,4 @@
-"""The planar flexible space robot of SPEC section 2: kinematics, Eq. (13) mass matrix,
+"""The planar flexible space robot (conventions: README, "The model"): kinematics, Eq. (13) mass matrix,
 velocity term, stiffness, input matrix, energy and momenta, derived from the kinetic energy.
 
 Coordinates q (16) = [x0, y0, th0, th1, th2, th3, xi1(5), xi2(5)], angles absolute.

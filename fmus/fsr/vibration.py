@@ -91,7 +91,7 @@ class LqrNumericalError(ArithmeticError):
 
 @dataclass(frozen=True)
 class LqrSettings:
-    """The controller's parameters (SPEC section 3, Eq. 72).
+    """The controller's parameters (the LQR FMU's parameters, Eq. 72).
 
     enabled: 0 gives zero moments. compensation: see COMPENSATIONS. design_model: see
     DESIGN_MODELS. q_weight_xi1, q_weight_xi2, q_weight_xi1d, q_weight_xi2d: the diagonal of

@@ -26,7 +26,7 @@ pytest.importorskip("libcosimpy", reason="libcosimpy (pip install libcosimpy==0.
 VARIABLES = ("clock.t", "gain.u", "gain.y", "integrator.u", "integrator.x")
 ROBOT_SCENARIO = repository_root() / "ssp" / "docking_paper_T"
 ROBOT_STEP_NS = 1_000_000  # docking_paper_T's T = 1 ms
-# libcosim's time is integer ns, handed to doStep as ns / 1e9; ours is t0 + k*T (SPEC 4): at
+# libcosim's time is integer ns, handed to doStep as ns / 1e9; ours is t0 + k*T (docs/master.md): at
 # k = 9, 9 * 0.001 = 0.009000000000000001 against 0.009. The robot FMUs depend on t (target
 # trajectory, tracker), so from there on the two runs differ by rounding (measured: <= 7e-14
 # relative on every column over 30 steps). Two LQR diagnostics amplify it: the Riccati residual

@@ -1,4 +1,4 @@
-"""The paper's findings, end to end: every scenario of SPEC section 5 run through the master's
+"""The paper's findings, end to end: every scenario of ssp/ run through the master's
 run_scenario (fsr_cosim.runs, each run in a process of its own, two at a time) and judged by
 its summary (docs/metrics.md)."""
 import json
