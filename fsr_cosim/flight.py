@@ -8,17 +8,29 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+
+import numpy as np
 
 from master.api import CouplingOption, Override, RunOptions
 from master.plan import delay
+from master.plotting import DPI, new_figure
 
 from .cluster import dask_client
-from .runs import RunRequest
+from .figures import read_run
+from .metrics import DOCKING_DEADLINE_S, ORIENTATION_BOUND_RAD, POSITION_BOUND_M
+from .names import END_EFFECTOR_COLUMNS, TIP_COLUMNS, TRUE_POSE_COLUMNS
+from .runs import RunRequest, run_apart
 from .search import BisectSpec
 from .sweep import sweep_on
-from .sweep_files import SWEEP_JSON, SWEEP_PNG
+from .sweep_files import SWEEP_JSON
+from .sweep_keys import apply
+from .sweep_lines import Line
+from .verdict import judge
+
+EDGES, RUNS_PNG = "edges", "runs.png"
+EDGE_COLUMNS = (*TRUE_POSE_COLUMNS, *END_EFFECTOR_COLUMNS, *TIP_COLUMNS)
 
 SCENARIO = "docking_case2"
 DELAY_TOLERANT = (Override("tracker", "delay_compensation", 1),)
@@ -70,10 +82,72 @@ STUDIES = (
 
 def run_studies(ssp: Path, out: Path, workers: int, progress: bool = False,
                 studies: Sequence[Study] = STUDIES) -> None:
-    """Every study's sweep into out/<study name>/, on one local Dask cluster."""
+    """Every study's sweep into out/<study name>/, on one local Dask cluster, then the runs
+    at its edges again with their time series, and the study's figure (RUNS_PNG)."""
     with dask_client(workers, None) as client:
         for study in studies:
-            sweep_on(client, study.request(ssp), study.vary, study.bisect, out / study.name, progress)
+            base = study.request(ssp)
+            lines = sweep_on(client, base, study.vary, study.bisect, out / study.name, progress)
+            edges = edge_requests(study, base, lines, out / study.name / EDGES)
+            results = run_apart([request for _, request in edges], workers)
+            draw_edges(study, [(label, request.out, result) for (label, request), result in zip(edges, results)],
+                       out / study.name / RUNS_PNG)
+
+
+def edge_values(study: Study, lines: Sequence[Line]) -> list[tuple[str, object]]:
+    """The (label, value) of the study's last docking and first failing run: the bracket's
+    two edges of a bisection, or along a one-key grid the last value that docks before the
+    first that fails (either may be missing: nothing docked, or nothing failed)."""
+    if study.bisect is not None:
+        line, = lines
+        bracket = line.search.result()
+        found = [("docks", bracket.largest_docking), ("fails", bracket.smallest_failing)]
+    else:
+        (key, _), = study.vary
+        docked = [line.values[key] for line in lines if line.runs[0]["docked"]]
+        failed = [line.values[key] for line in lines if not line.runs[0]["docked"]]
+        found = [("docks", docked[-1] if docked else None), ("fails", failed[0] if failed else None)]
+    return [(label, value) for label, value in found if value is not None]
+
+
+def edge_requests(study: Study, base: RunRequest, lines: Sequence[Line],
+                  folder: Path) -> list[tuple[str, RunRequest]]:
+    """The edge runs of a finished study of `base`, each run to its end (no deadline) with the
+    columns of its figure written into folder/<label>."""
+    key = study.bisect.key if study.bisect is not None else study.vary[0][0]
+    return [(f"{label} at {key}={value:.4g}" if isinstance(value, float) else f"{label} at {key}={value}",
+             replace(apply(base, key, value), out=folder / label, columns=EDGE_COLUMNS))
+            for label, value in edge_values(study, lines)]
+
+
+def draw_edges(study: Study, runs: Sequence[tuple[str, Path, object]], path: Path) -> None:
+    """The study's figure: the true position and orientation error and the tip deflections
+    over time of its last docking and first failing run, the bounds dotted, so that the way a
+    run fails is seen (where it stops, the divergence or the FMU that stopped it)."""
+    figure = new_figure(height=7.5)
+    position, orientation, tips = figure.subplots(3, 1, sharex=True)
+    for (label, folder, result), color in zip(runs, ("tab:blue", "tab:red")):
+        run = read_run(folder)
+        error = run.vector("target.yt_true", 3) - run.vector("plant.ye", 3)
+        shown = f"{label}: {judge(result).outcome}"
+        position.semilogy(run.times, np.hypot(error[:, 0], error[:, 1]), color=color, label=shown)
+        orientation.semilogy(run.times, np.abs(error[:, 2]), color=color)
+        for arm, style in ((1, "-"), (2, "--")):
+            tips.plot(run.times, run.columns[f"plant.u_tip[{arm}]"], color=color, linestyle=style,
+                      label=f"arm {arm}" if color == "tab:blue" else None)
+    for axes, bound in ((position, POSITION_BOUND_M), (orientation, ORIENTATION_BOUND_RAD)):
+        axes.axhline(bound, color="black", linestyle=":", linewidth=1)
+        axes.axvline(DOCKING_DEADLINE_S, color="0.6", linestyle=":", linewidth=1)
+    position.set_ylabel("|position error| (m)")
+    orientation.set_ylabel("|orientation error| (rad)")
+    tips.set_ylabel("tip deflection u_tip (m)")
+    tips.set_xlabel("time (s)")
+    position.legend(fontsize="small")
+    tips.legend(fontsize="small")
+    position.set_title(f"{study.name}: {study.what}", fontsize="medium")
+    for axes in (position, orientation, tips):
+        axes.grid(alpha=0.3)
+    figure.savefig(path, dpi=DPI)
 
 
 def read_study(out: Path, name: str) -> dict | None:
@@ -96,8 +170,8 @@ def edges(document: dict | None) -> dict:
 
 
 def figure_paths(out: Path, studies: Sequence[Study] = STUDIES) -> dict[str, Path]:
-    """{study name: its sweep.png} of the studies that were run."""
-    return {s.name: out / s.name / SWEEP_PNG for s in studies if (out / s.name / SWEEP_PNG).is_file()}
+    """{study name: its figure of the edge runs (RUNS_PNG)} of the studies that were run."""
+    return {s.name: out / s.name / RUNS_PNG for s in studies if (out / s.name / RUNS_PNG).is_file()}
 
 
 # ---------------------------------------------------------------------- tables for docs/findings.md
