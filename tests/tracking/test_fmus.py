@@ -26,7 +26,7 @@ def test_validate_fmu_clean_and_dependencies(built_fmus):
     for name in ("target", "tracker"):
         assert validate_fmu(str(built_fmus[name])) == []
     outputs, inputs = dependencies(built_fmus["target"])
-    assert not inputs and set(outputs) == {f"{y}[{i}]" for y in ("yt", "ytd", "ytdd") for i in (1, 2, 3)}
+    assert not inputs and set(outputs) == {f"{y}[{i}]" for y in ("yt", "ytd", "ytdd", "yt_true") for i in (1, 2, 3)}
     outputs, inputs = dependencies(built_fmus["tracker"])
     assert len(inputs) == 27 and {"F[6]", "u_r[6]", "e[3]", "ed[3]", "V"} <= set(outputs)
     assert all(deps == inputs for deps in outputs.values())
