@@ -213,6 +213,8 @@ def draw_figures(repo: Path, out: Path) -> None:
     (figures / MAP_PNG).write_bytes((out / "map" / MAP_PNG).read_bytes())
     for name, path in flight.figure_paths(out / "flight").items():
         (figures / f"flight_{name}.png").write_bytes(path.read_bytes())
+    for name, path in flight.monte_carlo_figures(out / "flight").items():
+        (figures / f"monte_carlo_{name}.png").write_bytes(path.read_bytes())
 
 
 def write_findings(repo: Path, out: Path, jobs: int = 2, run: bool = True) -> Path:
@@ -227,6 +229,7 @@ def write_findings(repo: Path, out: Path, jobs: int = 2, run: bool = True) -> Pa
         make_map(ssp / "docking_case2.ssp", DEFAULT_VARIANTS, MAP_SETTINGS, out / "map", workers=jobs,
                  progress=sys.stderr.isatty())
         flight.run_studies(ssp, out / "flight", jobs, progress=sys.stderr.isatty())
+        flight.run_monte_carlo(ssp, out / "flight", jobs, progress=sys.stderr.isatty())
     draw_figures(repo, out)
     template = (repo / "docs" / "findings.template.md").read_text(encoding="utf-8")
     text = (template.replace("{{SCENARIOS}}", table(SCENARIO_RUNS, out))

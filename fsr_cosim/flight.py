@@ -24,7 +24,8 @@ from .names import END_EFFECTOR_COLUMNS, TIP_COLUMNS, TRUE_POSE_COLUMNS
 from .runs import RunRequest, run_apart
 from .search import BisectSpec
 from .sweep import sweep_on
-from .sweep_files import SWEEP_JSON
+from .monte_carlo import monte_carlo_on, parse_sample
+from .sweep_files import SWEEP_JSON, SWEEP_PNG
 from .sweep_keys import apply
 from .sweep_lines import Line
 from .verdict import judge
@@ -150,6 +151,68 @@ def draw_edges(study: Study, runs: Sequence[tuple[str, Path, object]], path: Pat
     figure.savefig(path, dpi=DPI)
 
 
+# ---------------------------------------------------------------------- the Monte Carlo of the schemes
+#: the flight engineer's uncertainty: arms 20 % softer to 3 times stiffer, payload 1-4 kg, one
+#: sample of computation delay on both controllers or none, target noise up to 1e-3 (m, rad)
+MONTE_CARLO_SAMPLES = ("plant.EI1+plant.EI2=uniform:8000:30000", "plant.m3=uniform:1:4",
+                       "delay:tracker+delay:lqr=choice:0,1", "target.noise_std=uniform:0:0.001")
+#: (folder, scenario, what) of each scheme run on the same draws
+SCHEMES = (("paper_scheme", SCENARIO, "the paper's final scheme (docking_case2)"),
+           ("flight_variant", "docking_flight", "the flight variant (docking_flight)"))
+MONTE_CARLO_RUNS, MONTE_CARLO_SEED = 200, 1
+MONTE_CARLO = "monte_carlo"
+#: how the failures are broken down: (label, key, the draws that fall on the first side)
+FAILURE_SPLITS = (("delay", "delay:tracker+delay:lqr", lambda v: v == 0, "none", "one sample"),
+                  ("arms", "plant.EI1+plant.EI2", lambda v: v < 1e4, "softer than designed", "stiffer"),
+                  ("payload", "plant.m3", lambda v: v < 2.0, "below 2 kg", "2 kg or more"),
+                  ("noise", "target.noise_std", lambda v: v < 5e-4, "below 5e-4", "5e-4 or more"))
+
+
+def run_monte_carlo(ssp: Path, out: Path, workers: int, progress: bool = False,
+                    runs: int = MONTE_CARLO_RUNS, seed: int = MONTE_CARLO_SEED) -> None:
+    """Each scheme of SCHEMES on the same `runs` draws of MONTE_CARLO_SAMPLES into
+    out/monte_carlo/<scheme>, on one local Dask cluster of `workers`."""
+    samples = [parse_sample(text) for text in MONTE_CARLO_SAMPLES]
+    with dask_client(workers, None) as client:
+        for folder, scenario, _ in SCHEMES:
+            monte_carlo_on(client, RunRequest(ssp / f"{scenario}.ssp"), samples, runs, seed,
+                           out / MONTE_CARLO / folder, progress)
+
+
+def monte_carlo_table(out: Path) -> str:
+    """A markdown table of the schemes' Monte Carlo: runs, docked, the probability with its
+    95 % interval, and the docking rate on either side of each failure split."""
+    header = ["scheme", "runs", "docked", "P(dock) [95 % interval]",
+              *(f"{label}: {first} / {second}" for label, _, _, first, second in FAILURE_SPLITS)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for folder, _, what in SCHEMES:
+        document = read_study(out / MONTE_CARLO, folder)
+        if document is None:
+            lines.append(f"| {what} | (not run) |" + " |" * (len(header) - 2))
+            continue
+        low, high = document["docking_probability_interval"]
+        runs = [(line["values"], line["runs"][0]["docked"]) for line in document["lines"]]
+        splits = [_split_rates(runs, key, first_side) for _, key, first_side, _, _ in FAILURE_SPLITS]
+        lines.append(f"| {what} | {document['runs']} | {document['docked']} | "
+                     f"{document['docking_probability']:.3f} [{low:.3f}, {high:.3f}] | " + " | ".join(splits) + " |")
+    return "\n".join(lines)
+
+
+def _split_rates(runs, key: str, first_side) -> str:
+    """"docked/runs on the first side / on the other" of one split of the draws."""
+    def rate(chosen):
+        return f"{sum(docked for _, docked in chosen)}/{len(chosen)}"
+    first = [(values, docked) for values, docked in runs if first_side(values[key])]
+    other = [(values, docked) for values, docked in runs if not first_side(values[key])]
+    return f"{rate(first)} / {rate(other)}"
+
+
+def monte_carlo_figures(out: Path) -> dict[str, Path]:
+    """{scheme folder: its sweep.png (the draws, docked and failed)} of the schemes run."""
+    return {folder: out / MONTE_CARLO / folder / SWEEP_PNG for folder, _, _ in SCHEMES
+            if (out / MONTE_CARLO / folder / SWEEP_PNG).is_file()}
+
+
 def read_study(out: Path, name: str) -> dict | None:
     """The sweep.json of one study, None when it was not run."""
     path = out / name / SWEEP_JSON
@@ -245,4 +308,5 @@ def tables(out: Path) -> dict[str, str]:
         "{{FLIGHT_RATE}}": grid_table(out, "lqr_rate", "rate:lqr"),
         "{{FLIGHT_NOISE}}": bisection_table(out, [("target_noise", "target pose noise, standard deviation")],
                                             "m, rad"),
+        "{{FLIGHT_MONTE_CARLO}}": monte_carlo_table(out),
     }

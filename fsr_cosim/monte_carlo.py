@@ -140,10 +140,16 @@ def monte_carlo(base: RunRequest, samples: Sequence[Sample], runs: int, seed: in
         raise SspError([Problem(f"--runs {runs}", "must be at least 1")])
     if len({s.key for s in samples}) != len(samples):
         raise SspError([Problem("--sample", "a key is sampled twice")])
+    with dask_client(workers, scheduler) as client:
+        return monte_carlo_on(client, base, samples, runs, seed, out, progress)
+
+
+def monte_carlo_on(client, base: RunRequest, samples: Sequence[Sample], runs: int, seed: int, out: Path,
+                   progress: bool = True) -> dict:
+    """`monte_carlo` on a given Dask client (several studies can share one cluster)."""
     lines = sampled_lines(base, samples, runs, seed)
     out.mkdir(parents=True, exist_ok=True)
-    with dask_client(workers, scheduler) as client:
-        run_lines(client, lines, None, out, "monte carlo", progress)
+    run_lines(client, lines, None, out, "monte carlo", progress)
     keys = [s.key for s in samples]
     write_sweep(lines, keys, None, base, out)
     docked = sum(1 for line in lines if line.runs[0]["docked"])

@@ -52,3 +52,26 @@ def test_the_figure_of_a_study_shows_its_edge_runs_to_their_end(archives, tmp_pa
     assert (tmp_path / "runs.png").read_bytes()[:4] == b"\x89PNG"
     header = (tmp_path / "edges" / "docks" / "results.csv").read_text().splitlines()[0]
     assert "target.yt_true[1]" in header and "plant.u_tip[2]" in header
+
+
+def test_the_monte_carlo_table_counts_each_scheme_and_splits_its_failures(tmp_path):
+    """Hand-made sweep.json of the two schemes: the probability, its interval and the docked
+    counts on each side of every split, as the table shows them."""
+    import json
+
+    from fsr_cosim.flight import MONTE_CARLO, SCHEMES, monte_carlo_table
+    from fsr_cosim.monte_carlo import wilson_interval
+    values = [{"delay:tracker+delay:lqr": d, "plant.EI1+plant.EI2": ei, "plant.m3": m3, "target.noise_std": n}
+              for d, ei, m3, n in ((0, 9000.0, 1.5, 1e-4), (1, 20000.0, 3.0, 8e-4), (0, 12000.0, 2.5, 6e-4),
+                                   (1, 8500.0, 1.2, 2e-4))]
+    docked = [True, False, True, False]
+    folder, _, what = SCHEMES[0]
+    low, high = wilson_interval(2, 4)
+    document = {"runs": 4, "docked": 2, "docking_probability": 0.5, "docking_probability_interval": [low, high],
+                "lines": [{"values": v, "runs": [{"docked": d}]} for v, d in zip(values, docked)]}
+    (tmp_path / MONTE_CARLO / folder).mkdir(parents=True)
+    (tmp_path / MONTE_CARLO / folder / "sweep.json").write_text(json.dumps(document))
+    table = monte_carlo_table(tmp_path).splitlines()
+    row = next(line for line in table if line.startswith(f"| {what} |"))
+    assert f"| 4 | 2 | 0.500 [{low:.3f}, {high:.3f}] | 2/2 / 0/2 | 1/2 / 1/2 | 1/2 / 1/2 | 1/2 / 1/2 |" in row
+    assert f"| {SCHEMES[1][2]} | (not run) |" in "\n".join(table)
