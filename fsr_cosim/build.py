@@ -1,8 +1,9 @@
 """`master build`, first half: every FMU in fmus/<name>/ built from source with pythonfmu.
 
 Each fmus/<name>/ holds one script fsr_<name>.py whose Fmi2Slave subclass is the FMU. The
-FMU carries that script, the `fsr` package (the robot model and the FMU support) and
-pythonfmu, so that it runs where only numpy, scipy and pythonfmu are installed. Every
+FMU carries that script, the `fsr` package (the robot model and the FMU support, with its
+compiled kernels and the coefficients it would otherwise take from scipy) and pythonfmu, so
+that it runs where only numpy is installed (scipy too, where a kernel could not be compiled). Every
 built FMU is checked with fmpy.validation.validate_fmu; a problem fails the build.
 
 The `fsr` package is first copied into a staging folder beside the output under a name of its
@@ -105,7 +106,7 @@ def stage_package(source: Path, stage: Path) -> Path:
     with the build's identity (BUILD_MODULE: the version and the digest); -> the copy."""
     name = package_name(source)
     copy = stage / name
-    shutil.copytree(source, copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "scalar_generated.h", "design_model.npz"))
+    shutil.copytree(source, copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "scalar_generated.h", "*.npz"))
     (copy / f"{BUILD_MODULE}.py").write_text(
         f'"""This build of the FMUs: written by `master build`."""\nTOOL = "fsr-cosim"\n'
         f'VERSION = "{__version__}"\nDIGEST = "{name.removeprefix(SHARED_PACKAGE + "_")}"\n', encoding="utf-8")
@@ -120,32 +121,46 @@ def stage_script(script: Path, package: str, stage: Path) -> Path:
     return copy
 
 
+def run_in(package: Path, code: str, *arguments: str) -> tuple[str | None, str]:
+    """Run `code` (with `arguments` in sys.argv[1:]) in a child Python that imports the staged
+    shared `package`, so that its own sources are the ones run. -> (None, its output), or
+    (the last line of its error output, "") when it failed."""
+    environment = {**os.environ, "PYTHONPATH": str(package.parent)}
+    result = subprocess.run([sys.executable, "-c", code.format(package=package.name), *arguments],
+                            capture_output=True, text=True, env=environment, check=False)
+    if result.returncode == 0:
+        return None, result.stdout
+    return (result.stderr.strip().splitlines() or ["no message"])[-1], ""
+
+
 def build_lqr_in(package: Path, problem: str | None) -> str | None:
     """The LQR's kernel and saved design model in the staged `package` (fsr.lqr_native.build_in,
     from the package's own sources, in a child process); -> the warning of both kernels."""
-    code = ("import sys; from pathlib import Path; "
-            f"from {package.name}.lqr_native import build_in; "
-            "print(build_in(Path(sys.argv[1]), sys.argv[2] or None) or '', end='')")
-    environment = {**os.environ, "PYTHONPATH": str(package.parent)}
-    result = subprocess.run([sys.executable, "-c", code, str(package), problem or ""], capture_output=True,
-                            text=True, env=environment, check=False)
-    if result.returncode != 0:
-        last_line = (result.stderr.strip().splitlines() or ["no message"])[-1]
-        return "; ".join(filter(None, [problem, f"the LQR's kernel was not built ({last_line})"]))
-    return result.stdout or None
+    failure, warning = run_in(package, "import sys; from pathlib import Path; "
+                                       "from {package}.lqr_native import build_in; "
+                                       "print(build_in(Path(sys.argv[1]), sys.argv[2] or None) or '', end='')",
+                              str(package), problem or "")
+    if failure:
+        return "; ".join(filter(None, [problem, f"the LQR's kernel was not built ({failure})"]))
+    return warning or None
 
 
 def build_kernel(package: Path) -> str | None:
     """Compile the plant's kernel into the staged shared package `package`, from its own
     sources (in a child process, so that those are the ones traced). -> None, or why it failed."""
-    environment = {**os.environ, "PYTHONPATH": str(package.parent)}
-    result = subprocess.run([sys.executable, "-c", f"from {package.name}.native import build_kernel; build_kernel()"],
-                            capture_output=True, text=True, env=environment, check=False)
-    if result.returncode == 0:
+    failure, _ = run_in(package, "from {package}.native import build_kernel; build_kernel()")
+    if failure is None:
         return None
-    last_line = (result.stderr.strip().splitlines() or ["no message"])[-1]
-    return (f"the plant's compiled kernel was not built ({last_line}); the plant FMU will run "
+    return (f"the plant's compiled kernel was not built ({failure}); the plant FMU will run "
             "the same model in numpy, about twenty times slower")
+
+
+def save_tableau(package: Path) -> None:
+    """The plant's Runge-Kutta coefficients saved in the staged `package` (fsr.runge_kutta.
+    save_tableau), so that the FMUs need no scipy to read them."""
+    failure, _ = run_in(package, "from {package}.runge_kutta import save_tableau; save_tableau()")
+    if failure:
+        raise BuildError(f"the plant's Runge-Kutta coefficients could not be saved: {failure}")
 
 
 def warn_on_stderr(message: str) -> None:
@@ -164,6 +179,7 @@ def build_fmus(sources: Sources, out_dir: Path, names: list[str] | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="fsr-build-", dir=out_dir) as stage:
         shared = stage_package(sources.shared, Path(stage))
+        save_tableau(shared)
         kernel_problem = build_lqr_in(shared, build_kernel(shared))
         if kernel_problem:
             warn(kernel_problem)

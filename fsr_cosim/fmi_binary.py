@@ -13,11 +13,11 @@ rewrites a built .fmu in place:
   was imported from when the host removes the first FMU's);
 * with a binary: binaries/linux64/<modelIdentifier>.so is replaced by it, and the FMU gets
   its Python half (fmus/binary/fmi2_host.py, renamed the same way) and resources/fsr_fmi2.txt,
-  which records the GUID, the module and class of the slave, and the Python of this build:
-  the libpython to open where the host has no Python (sysconfig's LIBDIR/LDLIBRARY,
-  overridden at run time by $FSR_FMU_LIBPYTHON), its version, its home (sys.base_prefix: the
-  standard library, unless $PYTHONHOME says otherwise) and the site-packages to put first on
-  sys.path when the binary starts the interpreter itself.
+  which records the GUID, the module and class of the slave, and the python executable of
+  this build: the second candidate (after $FSR_FMU_PYTHON, before python3 on PATH) of a host
+  without Python, which the binary asks for its libpython, home and site-packages;
+* the entries readable by every user (0644, the binary 0755), the Python sources with their
+  bytecode as a cache checked against them.
 
 Without a binary (no C compiler) the FMU keeps pythonfmu's (renamed modules all the same).
 """
@@ -31,8 +31,8 @@ import re
 import shutil
 import subprocess
 import sys
-import sysconfig
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
@@ -59,6 +59,7 @@ def compile_binary(source_dir: Path) -> bytes:
     with tempfile.TemporaryDirectory(prefix="fsr_fmi2_") as folder:
         target = Path(folder) / "fsr_fmi2.so"
         command = [compiler, "-O2", "-Wall", "-fPIC", "-shared", "-fvisibility=hidden", "-Wl,-z,nodelete",
+                   "-Wl,-Bsymbolic",
                    "-I", str(headers), "-o", str(target), str(source_dir / SOURCE), "-ldl", "-lpthread", "-lm"]
         try:
             result = subprocess.run(command, capture_output=True, text=True, check=False)
@@ -118,15 +119,25 @@ def install(fmu: Path, binary: bytes | None, source_dir: Path) -> None:
     partial = fmu.with_name(f".{fmu.name}.{os.getpid()}")
     with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
         for name, data in rewritten.items():
-            archive.writestr(name, data)
+            archive.writestr(entry(name), data)
     partial.replace(fmu)
 
 
+def entry(name: str) -> zipfile.ZipInfo:
+    """The archive entry of `name`: readable by every user who unpacks it (0644), the binaries
+    executable (0755); zipfile's own default, 0600, would keep them from other users."""
+    info = zipfile.ZipInfo(name, date_time=time.localtime()[:6])
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = (0o100755 if name.startswith("binaries/") else 0o100644) << 16
+    return info
+
+
 def bytecode(entries: dict[str, bytes]) -> dict[str, bytes]:
-    """The compiled form of every Python file of the FMU's resources, as entries of its
-    __pycache__ folders: checked by nothing but their presence (unchecked-hash pycs, valid
-    whatever the times of the unpacked files), so that a host's first import of the FMU does
-    not compile its sources again at every run (about 0.1 s for the robot's four FMUs)."""
+    """The compiled form of every Python file of the FMU's resources for the build's Python,
+    as entries of its __pycache__ folders: a cache, checked against the source's hash (valid
+    whatever the times of the unpacked files, ignored by other Python versions and when a
+    source was edited), so that a host's first import of the FMU does not compile its sources
+    again at every run (about 0.1 s for the robot's four FMUs)."""
     compiled = {}
     with tempfile.TemporaryDirectory(prefix="fsr-pyc-") as folder:
         root = Path(folder)
@@ -137,7 +148,7 @@ def bytecode(entries: dict[str, bytes]) -> dict[str, bytes]:
                 source.write_bytes(data)
                 target = Path(importlib.util.cache_from_source(str(source)))
                 py_compile.compile(str(source), cfile=str(target), doraise=True,
-                                   invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+                                   invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
                 compiled[target.relative_to(root).as_posix()] = target.read_bytes()
     return compiled
 
@@ -149,10 +160,7 @@ def configuration(description: ElementTree.Element, module: str, host: str) -> s
         "module": module,
         "class": description.get("modelName"),
         "host": host,
-        "libpython": str(Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")),
-        "python_version": f"{sys.version_info.major}.{sys.version_info.minor}",
-        "python_home": sys.base_prefix,
-        "site": sysconfig.get_paths()["purelib"],
+        "python": sys.executable,
     }
     return "".join(f"{key}={value}\n" for key, value in values.items())
 

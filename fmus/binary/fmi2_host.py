@@ -21,21 +21,39 @@ TYPES = {"Real": REAL, "Integer": INTEGER, "Boolean": BOOLEAN, "String": STRING}
 METHODS = {REAL: "real", INTEGER: "integer", BOOLEAN: "boolean"}
 FORMATS = {REAL: "d", INTEGER: "i", BOOLEAN: "i"}
 CONVERT = {REAL: float, INTEGER: int, BOOLEAN: bool}
-STARTED_BY_AN_FMU = "_fsr_fmi2_started_by_an_fmu"
 
 
-def prepare(site_packages: str, started: int) -> None:
-    """When an FMU's binary started this interpreter (this one, or an earlier FMU's), put the
-    site-packages recorded at build time first on sys.path, as in the build's environment."""
-    if started:
-        setattr(sys, STARTED_BY_AN_FMU, True)
-        if not hasattr(sys, "argv"):
-            sys.argv = [""]
-    if getattr(sys, STARTED_BY_AN_FMU, False) and site_packages not in sys.path:
-        import site
-        before = list(sys.path)
-        site.addsitedir(site_packages)
-        sys.path[:] = [p for p in sys.path if p not in before] + before
+def prepare(site_packages: str) -> None:
+    """When an FMU's binary started this interpreter: the site-packages of the python it was
+    started for (os.pathsep-separated, from `probe`) first on sys.path, their .pth files read."""
+    import site
+    before = list(sys.path)
+    for folder in filter(None, site_packages.split(os.pathsep)):
+        site.addsitedir(folder)
+    sys.path[:] = [p for p in sys.path if p not in before] + before
+
+
+def probe() -> None:
+    """What fsr_fmi2.c needs to know of this interpreter before it starts it in a host without
+    Python, as key=value lines ending in done=1: the version, the shared libpython, the home
+    (the standard library), the site-packages, and what rules it out (`problem`, if anything).
+    Run as `python -I fmi2_host.py`: the environment's PYTHON* variables count as little here
+    as in the interpreter the binary starts, which is isolated."""
+    import site
+    import sysconfig
+    config = sysconfig.get_config_var
+    folder = config("LIBDIR") or ""
+    libraries = [os.path.join(where, name) for name in (config("INSTSONAME"), config("LDLIBRARY"))
+                 if name and ".so" in name for where in (folder, os.path.join(folder, config("MULTIARCH") or ""))]
+    library = next((path for path in libraries if os.path.isfile(path)), "")
+    problems = [] if library else ["it has no shared libpython (built without --enable-shared)"]
+    try:
+        import numpy  # noqa: F401 (the one package the FMUs need)
+    except Exception as error:  # whatever stops it: not installed, built for another Python
+        problems.append(f"numpy cannot be imported ({type(error).__name__}: {error})")
+    home = sys.base_prefix if sys.base_prefix == sys.base_exec_prefix else f"{sys.base_prefix}:{sys.base_exec_prefix}"
+    print(f"version={sys.version_info[0]}.{sys.version_info[1]}", f"libpython={library}", f"home={home}",
+          f"site={os.pathsep.join(site.getsitepackages())}", f"problem={'; '.join(problems)}", "done=1", sep="\n")
 
 
 def slave_module(module_name: str):
@@ -103,7 +121,11 @@ def drain(queue: list) -> list:
 def describe(error: BaseException, trace) -> str:
     """An exception as one line: its type, message and where it was raised."""
     text = " ".join(f"{type(error).__name__}: {error}".split())
-    frames = traceback.extract_tb(trace) if trace is not None else []
+    frames = traceback.extract_tb(trace if trace is not None else error.__traceback__)
     if frames:
         text += f" ({Path(frames[-1].filename).name}:{frames[-1].lineno})"
     return text
+
+
+if __name__ == "__main__":
+    probe()

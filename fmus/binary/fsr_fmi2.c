@@ -1,12 +1,17 @@
 /* The project's FMI 2.0 co-simulation binary: every fmi2 function of a co-simulation FMU,
  * hosting the FMU's pythonfmu slave class (resources/<module>.py) in CPython.
  *
- * Python is found at run time, never linked: when the host process already has an
+ * Python is found at run time, never linked: when the host process already runs an
  * interpreter (its symbols are visible through RTLD_DEFAULT, as in FMPy, statically linked or
- * not) that interpreter and its GIL are used; otherwise the libpython recorded at build time
- * in resources/fsr_fmi2.txt (or $FSR_FMU_LIBPYTHON) is opened RTLD_GLOBAL, started once per
- * process and never finalized. Every call into Python holds the GIL through
- * PyGILState_Ensure/Release, from whatever thread the host calls.
+ * not) that interpreter and its GIL are used, whatever its version from 3.10 on. Otherwise the
+ * first of $FSR_FMU_PYTHON, the interpreter recorded at build time (resources/fsr_fmi2.txt)
+ * and python3 on PATH that passes its checks is started: each is first run as
+ * `python -I fmi2_host.py`, which says its version, libpython, home and site-packages and
+ * whether numpy imports; its libpython is then opened, checked to be that version, and
+ * started through PyConfig (isolated, no signal handlers, its home), once per process and
+ * never finalized. A Python that cannot start makes fmi2Instantiate return NULL with a
+ * message; nothing here ends or signals the host. Every call into Python holds the GIL
+ * through PyGILState_Ensure/Release, from whatever thread the host calls.
  *
  * The FMI 2.0 co-simulation state machine is enforced here: a call not allowed in the
  * instance's state, an unknown value reference, a variable set when FMI does not allow it, a
@@ -18,15 +23,22 @@
  * Real variables are read and written in the slave's float64 buffer (indexed by value
  * reference) without calling Python; the Python side is fmi2_host.py, packed beside it.
  */
+#define _GNU_SOURCE /* dladdr, pipe2 */
 #include <dlfcn.h>
+#include <errno.h>
+#include <fcntl.h>
 #include <float.h>
+#include <limits.h>
 #include <math.h>
 #include <pthread.h>
+#include <spawn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/types.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include <wchar.h>
 
 #include "fmi2Functions.h"
@@ -37,7 +49,11 @@
 /* a communication point within this fraction of the step (plus rounding of t) is the FMU's time */
 #define TIME_TOLERANCE 1e-6
 
+extern char **environ;
+
 /* ------------------------------------------------------------------ the Python C API, by pointer */
+/* Only functions of the stable ABI that no version from 3.10 on deprecates, plus those
+ * needed to start an interpreter (PyConfig); each path resolves what it calls. */
 typedef struct _object PyObject;
 typedef ssize_t Py_ssize_t;
 typedef int PyGILState_STATE;
@@ -58,14 +74,19 @@ typedef struct {
 #define PyBUF_ND 0x0008
 #define PyBUF_READ 0x100
 #define PyBUF_WRITE 0x200
+/* PyStatus: the same layout from 3.8 to 3.13 */
+typedef struct {
+    int type;
+    const char *func;
+    const char *err_msg;
+    int exitcode;
+} PyStatus;
 
 static struct {
     int (*IsInitialized)(void);
-    void (*InitializeEx)(int);
-    void *(*SaveThread)(void);
+    const char *(*GetVersion)(void);
     PyGILState_STATE (*GILEnsure)(void);
     void (*GILRelease)(PyGILState_STATE);
-    const char *(*GetVersion)(void);
     void (*IncRef)(PyObject *);
     void (*DecRef)(PyObject *);
     PyObject *(*ImportModule)(const char *);
@@ -75,7 +96,7 @@ static struct {
     PyObject *(*FromLong)(long);
     long (*AsLong)(PyObject *);
     PyObject *(*FromString)(const char *);
-    const char *(*AsUTF8)(PyObject *);
+    const char *(*AsUTF8AndSize)(PyObject *, Py_ssize_t *);
     Py_ssize_t (*ListSize)(PyObject *);
     PyObject *(*ListItem)(PyObject *, Py_ssize_t);
     int (*ListAppend)(PyObject *, PyObject *);
@@ -84,42 +105,82 @@ static struct {
     char *(*BytesAsString)(PyObject *);
     Py_ssize_t (*BytesSize)(PyObject *);
     PyObject *(*MemoryView)(char *, Py_ssize_t, int);
-    void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
-    void (*ErrNormalize)(PyObject **, PyObject **, PyObject **);
     void (*ErrClear)(void);
     int (*GetBuffer)(PyObject *, Py_buffer *, int);
     void (*ReleaseBuffer)(Py_buffer *);
     int (*IsTrue)(PyObject *);
     PyObject *(*Str)(PyObject *);
-    void (*SetPythonHome)(const wchar_t *);
-    wchar_t *(*DecodeLocale)(const char *, size_t *);
     PyObject *None;
+    /* the pending exception: PyErr_GetRaisedException from 3.12, where PyErr_Fetch is deprecated */
+    PyObject *(*GetRaisedException)(void);
+    void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
+    void (*ErrNormalize)(PyObject **, PyObject **, PyObject **);
+    /* starting an interpreter (a host without Python) */
+    void (*ConfigInitIsolated)(void *);
+    PyStatus (*ConfigSetBytesString)(void *, void *, const char *);
+    void (*ConfigClear)(void *);
+    PyStatus (*InitializeFromConfig)(const void *);
+    int (*StatusException)(PyStatus);
+    void *(*SaveThread)(void);
 } py;
 
-static const struct { const char *name; size_t offset; } PY_SYMBOLS[] = {
-#define SYMBOL(field, name) {name, offsetof(__typeof__(py), field)}
-    SYMBOL(IsInitialized, "Py_IsInitialized"), SYMBOL(InitializeEx, "Py_InitializeEx"),
-    SYMBOL(SaveThread, "PyEval_SaveThread"), SYMBOL(GILEnsure, "PyGILState_Ensure"),
-    SYMBOL(GILRelease, "PyGILState_Release"), SYMBOL(GetVersion, "Py_GetVersion"),
+typedef struct { const char *name; void *slot; } Symbol;
+#define SYMBOL(field, name) {name, &py.field}
+static const Symbol RUNNING[] = {
+    SYMBOL(IsInitialized, "Py_IsInitialized"), SYMBOL(GetVersion, "Py_GetVersion"),
+    SYMBOL(GILEnsure, "PyGILState_Ensure"), SYMBOL(GILRelease, "PyGILState_Release"),
     SYMBOL(IncRef, "Py_IncRef"), SYMBOL(DecRef, "Py_DecRef"), SYMBOL(ImportModule, "PyImport_ImportModule"),
     SYMBOL(GetAttrString, "PyObject_GetAttrString"), SYMBOL(Call, "PyObject_CallFunctionObjArgs"),
     SYMBOL(FromDouble, "PyFloat_FromDouble"), SYMBOL(FromLong, "PyLong_FromLong"),
     SYMBOL(AsLong, "PyLong_AsLong"), SYMBOL(FromString, "PyUnicode_FromString"),
-    SYMBOL(AsUTF8, "PyUnicode_AsUTF8"), SYMBOL(ListSize, "PyList_Size"),
+    SYMBOL(AsUTF8AndSize, "PyUnicode_AsUTF8AndSize"), SYMBOL(ListSize, "PyList_Size"),
     SYMBOL(ListItem, "PyList_GetItem"), SYMBOL(ListAppend, "PyList_Append"),
     SYMBOL(Contains, "PySequence_Contains"), SYMBOL(TupleItem, "PyTuple_GetItem"),
     SYMBOL(BytesAsString, "PyBytes_AsString"), SYMBOL(BytesSize, "PyBytes_Size"),
-    SYMBOL(MemoryView, "PyMemoryView_FromMemory"), SYMBOL(ErrFetch, "PyErr_Fetch"),
-    SYMBOL(ErrNormalize, "PyErr_NormalizeException"), SYMBOL(ErrClear, "PyErr_Clear"),
+    SYMBOL(MemoryView, "PyMemoryView_FromMemory"), SYMBOL(ErrClear, "PyErr_Clear"),
     SYMBOL(GetBuffer, "PyObject_GetBuffer"), SYMBOL(ReleaseBuffer, "PyBuffer_Release"),
-    SYMBOL(IsTrue, "PyObject_IsTrue"), SYMBOL(Str, "PyObject_Str"),
-    SYMBOL(SetPythonHome, "Py_SetPythonHome"), SYMBOL(DecodeLocale, "Py_DecodeLocale"),
-    SYMBOL(None, "_Py_NoneStruct"),
-#undef SYMBOL
+    SYMBOL(IsTrue, "PyObject_IsTrue"), SYMBOL(Str, "PyObject_Str"), SYMBOL(None, "_Py_NoneStruct"),
 };
+static const Symbol RAISED[] = {SYMBOL(GetRaisedException, "PyErr_GetRaisedException")};
+static const Symbol FETCHED[] = {SYMBOL(ErrFetch, "PyErr_Fetch"), SYMBOL(ErrNormalize, "PyErr_NormalizeException")};
+static const Symbol STARTING[] = {
+    SYMBOL(ConfigInitIsolated, "PyConfig_InitIsolatedConfig"), SYMBOL(ConfigSetBytesString, "PyConfig_SetBytesString"),
+    SYMBOL(ConfigClear, "PyConfig_Clear"), SYMBOL(InitializeFromConfig, "Py_InitializeFromConfig"),
+    SYMBOL(StatusException, "PyStatus_Exception"), SYMBOL(SaveThread, "PyEval_SaveThread"),
+};
+#undef SYMBOL
+#define COUNT(array) (sizeof array / sizeof *array)
 
-static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
-static int python_resolved = 0;
+/* PyConfig is not in the stable ABI: where it keeps `home` in each version (LP64), checked
+ * against every installed version's headers by tests/interop/test_any_python.py */
+static const struct { int minor; size_t home; } PYCONFIG_HOME[] = {{10, 256}, {11, 280}, {12, 288}, {13, 296}};
+#define PYCONFIG_SIZE 1024 /* more than sizeof(PyConfig) of any of them (448 in 3.13) */
+_Static_assert(sizeof(void *) == 8 && sizeof(wchar_t) == 4, "the PyConfig layouts above are those of LP64 Linux");
+
+/* What every copy of this binary in the process shares (each FMU has a copy, with statics of
+ * its own): the lock around finding and starting Python, and why starting it failed, if it
+ * did. The first copy loaded publishes its own; dlopen runs constructors under the loader's
+ * lock, so two copies loaded at once cannot both publish. */
+typedef struct {
+    pthread_mutex_t lock;
+    char failure[MESSAGE_SIZE];
+} Shared;
+static Shared own_shared = {PTHREAD_MUTEX_INITIALIZER, ""};
+static Shared *shared = &own_shared;
+static int python_ready = 0; /* this copy's `py` is resolved and the interpreter runs */
+
+EXPORT Shared *fsr_fmi2_shared_1(void) { return &own_shared; }
+
+__attribute__((constructor)) static void find_shared(void)
+{
+    Shared *(*published)(void) = (Shared * (*)(void)) dlsym(RTLD_DEFAULT, "fsr_fmi2_shared_1");
+    Dl_info self;
+    if (published) {
+        shared = published();
+    } else if (dladdr((void *)find_shared, &self) && self.dli_fname) {
+        dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_GLOBAL); /* publish fsr_fmi2_shared_1 */
+    }
+}
 
 /* ------------------------------------------------------------------ instance */
 typedef enum { INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR, FATAL } State;
@@ -138,7 +199,7 @@ static const char *const TYPE_NAMES[] = {"", "Real", "Integer", "Boolean", "Stri
 typedef struct {
     char *name;
     char *resources; /* the folder */
-    char *guid, *module, *slave_class, *host_module, *libpython, *python_version, *python_home, *site;
+    char *guid, *module, *slave_class, *host_module, *python; /* python: the build's interpreter */
     fmi2CallbackLogger logger;
     fmi2ComponentEnvironment environment;
     int logging_on, visible;
@@ -210,14 +271,18 @@ static int allowed(Instance *fmu, const char *call, unsigned states)
 static void describe_exception(Instance *fmu, char *text, size_t size)
 {
     PyObject *type = NULL, *value = NULL, *traceback = NULL, *line = NULL, *describe;
-    py.ErrFetch(&type, &value, &traceback);
-    py.ErrNormalize(&type, &value, &traceback);
+    if (py.GetRaisedException) {
+        value = py.GetRaisedException();
+    } else {
+        py.ErrFetch(&type, &value, &traceback);
+        py.ErrNormalize(&type, &value, &traceback);
+    }
     describe = fmu->host ? py.GetAttrString(fmu->host, "describe") : NULL;
     if (describe && value)
         line = py.Call(describe, value, traceback ? traceback : py.None, NULL);
     else if (value) /* fmi2_host itself could not be imported */
         line = py.Str(value);
-    const char *utf8 = line ? py.AsUTF8(line) : NULL;
+    const char *utf8 = line ? py.AsUTF8AndSize(line, NULL) : NULL;
     snprintf(text, size, "%s", utf8 ? utf8 : "a Python exception that could not be described");
     py.ErrClear();
     for (PyObject **object = (PyObject *[]){type, value, traceback, line, describe}, **end = object + 5; object < end; ++object)
@@ -246,7 +311,7 @@ static fmi2Status drain_log(Instance *fmu, const char *call)
     for (Py_ssize_t i = 0, n = py.ListSize(messages); i < n; ++i) {
         PyObject *entry = py.ListItem(messages, i);
         long status = py.AsLong(py.TupleItem(entry, 0));
-        const char *category = py.AsUTF8(py.TupleItem(entry, 1)), *text = py.AsUTF8(py.TupleItem(entry, 2));
+        const char *category = py.AsUTF8AndSize(py.TupleItem(entry, 1), NULL), *text = py.AsUTF8AndSize(py.TupleItem(entry, 2), NULL);
         emit(fmu, status >= fmi2OK && status <= fmi2Fatal ? (fmi2Status)status : fmi2Error, category, text ? text : "");
     }
     py.DecRef(messages);
@@ -261,7 +326,7 @@ static void variable_name(Instance *fmu, fmi2ValueReference vr, char *name, size
     if (!fmu->names || vr >= fmu->n_vars)
         return;
     PyGILState_STATE gil = py.GILEnsure();
-    text = py.AsUTF8(py.TupleItem(fmu->names, vr));
+    text = py.AsUTF8AndSize(py.TupleItem(fmu->names, vr), NULL);
     snprintf(name, size, " (%s)", text ? text : "?");
     if (!text)
         py.ErrClear();
@@ -395,62 +460,264 @@ static int create_slave(Instance *fmu, const char *call)
 }
 
 /* ------------------------------------------------------------------ finding Python */
-static int resolve_python(const Instance *fmu, char *why, size_t size)
+/* every symbol of `table` from `library` into `py`; else false, naming the missing one */
+static int resolve(void *library, const Symbol *table, size_t n, char *why, size_t size)
 {
-    void *library = RTLD_DEFAULT;
-    if (python_resolved)
-        return 1;
-    if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
-        const char *path = getenv("FSR_FMU_LIBPYTHON");
-        path = path && *path ? path : fmu->libpython;
-        library = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
-        if (!library) {
-            snprintf(why, size, "cannot load libpython %s (%s); $FSR_FMU_LIBPYTHON can name another", path, dlerror());
-            return 0;
-        }
-    }
-    for (size_t i = 0; i < sizeof PY_SYMBOLS / sizeof *PY_SYMBOLS; ++i) {
-        void *address = dlsym(library, PY_SYMBOLS[i].name);
+    for (size_t i = 0; i < n; ++i) {
+        void *address = dlsym(library, table[i].name);
         if (!address) {
-            snprintf(why, size, "the Python of this process has no %s", PY_SYMBOLS[i].name);
+            snprintf(why, size, "its Python has no %s", table[i].name);
             return 0;
         }
-        if (strcmp(PY_SYMBOLS[i].name, "_Py_NoneStruct") == 0)
-            py.None = address;
-        else
-            memcpy((char *)&py + PY_SYMBOLS[i].offset, &address, sizeof address);
+        memcpy(table[i].slot, &address, sizeof address);
     }
-    python_resolved = 1;
     return 1;
 }
 
-/* Python resolved, of the version the FMU was built for, and running; *started: by this call */
-static int start_python(const Instance *fmu, int *started, char *why, size_t size)
+/* what every path calls: the running interpreter's functions and one way to fetch an exception */
+static int resolve_running(void *library, char *why, size_t size)
 {
-    pthread_mutex_lock(&python_lock);
-    int ok = resolve_python(fmu, why, size);
-    if (ok) {
-        const char *version = py.GetVersion();
-        size_t n = strlen(fmu->python_version);
-        ok = strncmp(version, fmu->python_version, n) == 0 && version[n] == '.';
-        if (!ok)
-            snprintf(why, size, "this FMU was built for Python %s, the Python of this process is %.12s",
-                     fmu->python_version, version);
+    py.GetRaisedException = NULL;
+    return resolve(library, RUNNING, COUNT(RUNNING), why, size)
+           && (resolve(library, RAISED, COUNT(RAISED), why, size) || resolve(library, FETCHED, COUNT(FETCHED), why, size));
+}
+
+/* the minor version of a "3.x..." version string at least 3.10, else 0 */
+static int minor_version(const char *version)
+{
+    int major = 0, minor = 0;
+    return sscanf(version, "%d.%d", &major, &minor) == 2 && major == 3 && minor >= 10 ? minor : 0;
+}
+
+/* a Python to try in a host without one: where it came from, and what its probe said */
+typedef struct {
+    char origin[64], executable[PATH_MAX];
+    char version[32], libpython[PATH_MAX], home[2 * PATH_MAX], site[8192], problem[512];
+} Candidate;
+
+/* `python` on PATH, in `found`; false if no folder of PATH has it */
+static int on_path(const char *python, char *found, size_t size)
+{
+    const char *path = getenv("PATH");
+    for (const char *folder = path; folder && *folder;) {
+        size_t n = strcspn(folder, ":");
+        snprintf(found, size, "%.*s/%s", (int)n, folder, python);
+        if (n > 0 && access(found, X_OK) == 0)
+            return 1;
+        folder += n + (folder[n] == ':');
     }
-    *started = ok && !py.IsInitialized();
-    if (*started) {
-        const char *home = getenv("PYTHONHOME");
-        if (!home || !*home) /* the standard library of the recorded libpython, wherever the host is */
-            py.SetPythonHome(py.DecodeLocale(fmu->python_home, NULL));
-        py.InitializeEx(0); /* no signal handlers: they belong to the host */
-        py.SaveThread();     /* the GIL is taken per call from now on */
+    return 0;
+}
+
+/* run `executable -I script` (fmi2_host.py's probe); its output (stdout and stderr) in out */
+static void run_probe(const char *executable, const char *script, char *out, size_t size)
+{
+    int ends[2];
+    pid_t child;
+    char *arguments[] = {(char *)executable, "-I", (char *)script, NULL};
+    posix_spawn_file_actions_t actions;
+    out[0] = '\0';
+    if (pipe2(ends, O_CLOEXEC) != 0)
+        return;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, ends[1], STDOUT_FILENO);
+    posix_spawn_file_actions_adddup2(&actions, ends[1], STDERR_FILENO);
+    int failed = posix_spawn(&child, executable, &actions, NULL, arguments, environ);
+    posix_spawn_file_actions_destroy(&actions);
+    close(ends[1]);
+    size_t n = 0;
+    char rest[4096];
+    for (ssize_t got = 1; !failed && got != 0;) { /* read to the end, so that the child never blocks */
+        got = n + 1 < size ? read(ends[0], out + n, size - 1 - n) : read(ends[0], rest, sizeof rest);
+        if (got < 0 && errno != EINTR)
+            break;
+        if (got > 0 && n + 1 < size)
+            n += (size_t)got;
     }
-    pthread_mutex_unlock(&python_lock);
+    out[n] = '\0';
+    close(ends[0]);
+    /* the answer is judged by its last line (done=1), not by the exit status: a host that
+     * ignores SIGCHLD leaves no status to wait for */
+    while (!failed && waitpid(child, NULL, 0) < 0 && errno == EINTR)
+        ;
+}
+
+/* probe the candidate at candidate->executable: false with candidate->problem saying why not */
+static int probe(Candidate *candidate, const Instance *fmu)
+{
+    char output[16384], script[PATH_MAX], *last = "";
+    int done = 0;
+    if (access(candidate->executable, X_OK) != 0) {
+        snprintf(candidate->problem, sizeof candidate->problem, "%s", strerror(errno));
+        return 0;
+    }
+    snprintf(script, sizeof script, "%s/%s.py", fmu->resources, fmu->host_module);
+    run_probe(candidate->executable, script, output, sizeof output);
+    struct { const char *key; char *value; size_t size; } keys[] = {
+        {"version=", candidate->version, sizeof candidate->version},
+        {"libpython=", candidate->libpython, sizeof candidate->libpython},
+        {"home=", candidate->home, sizeof candidate->home}, {"site=", candidate->site, sizeof candidate->site},
+        {"problem=", candidate->problem, sizeof candidate->problem}};
+    for (char *line = strtok(output, "\n"); line; line = strtok(NULL, "\n")) {
+        done = strcmp(line, "done=1") == 0;
+        last = line;
+        for (size_t i = 0; i < COUNT(keys); ++i)
+            if (strncmp(line, keys[i].key, strlen(keys[i].key)) == 0)
+                snprintf(keys[i].value, keys[i].size, "%s", line + strlen(keys[i].key));
+    }
+    if (!done)
+        snprintf(candidate->problem, sizeof candidate->problem, "it did not answer the probe (%.400s)",
+                 *last ? last : "no output");
+    return done && !candidate->problem[0];
+}
+
+/* where PyConfig of this candidate's version keeps `home`, or 0 */
+static size_t home_offset(const char *version)
+{
+    int minor = minor_version(version);
+    for (size_t i = 0; i < COUNT(PYCONFIG_HOME); ++i)
+        if (PYCONFIG_HOME[i].minor == minor)
+            return PYCONFIG_HOME[i].home;
+    return 0;
+}
+
+/* the candidate's libpython loaded and resolved, of the version its python said; else NULL */
+static void *load_libpython(Candidate *candidate)
+{
+    char *problem = candidate->problem;
+    size_t size = sizeof candidate->problem;
+    if (!home_offset(candidate->version)) {
+        snprintf(problem, size, "Python %s: this FMU starts Python 3.10 to 3.13 (a host running Python "
+                 "of a later version lends its own)", candidate->version);
+        return NULL;
+    }
+    void *library = dlopen(candidate->libpython, RTLD_NOW | RTLD_LOCAL); /* global once it runs */
+    if (!library) {
+        snprintf(problem, size, "cannot load its libpython (%s)", dlerror());
+        return NULL;
+    }
+    if (!resolve_running(library, problem, size) || !resolve(library, STARTING, COUNT(STARTING), problem, size)) {
+        dlclose(library);
+        return NULL;
+    }
+    const char *version = py.GetVersion();
+    size_t n = strlen(candidate->version);
+    if (strncmp(version, candidate->version, n) != 0 || version[n] != '.') {
+        snprintf(problem, size, "its libpython %s is Python %.*s, not %s", candidate->libpython,
+                 (int)strcspn(version, " "), version, candidate->version);
+        dlclose(library);
+        return NULL;
+    }
+    return library;
+}
+
+/* start the resolved libpython as an isolated interpreter with the candidate's home; no
+ * signal handlers (they are the host's); false with the reason PyStatus gives */
+static int initialize(Candidate *candidate)
+{
+    _Alignas(16) unsigned char config[PYCONFIG_SIZE];
+    memset(config, 0, sizeof config);
+    py.ConfigInitIsolated(config);
+    PyStatus status = py.ConfigSetBytesString(config, config + home_offset(candidate->version), candidate->home);
+    if (!py.StatusException(status))
+        status = py.InitializeFromConfig(config);
+    py.ConfigClear(config);
+    if (py.StatusException(status)) {
+        snprintf(candidate->problem, sizeof candidate->problem, "it could not start: %s%s%s",
+                 status.func ? status.func : "", status.func ? ": " : "", status.err_msg ? status.err_msg : "no reason given");
+        return 0;
+    }
+    py.SaveThread(); /* the GIL is taken per call from now on */
+    return 1;
+}
+
+/* the next candidate of the order (FSR_FMU_PYTHON, the recorded interpreter, python3 on
+ * PATH) into `candidate`; false when there is none left */
+static int next_candidate(const Instance *fmu, int *index, Candidate *candidate)
+{
+    const char *named = getenv("FSR_FMU_PYTHON");
+    memset(candidate, 0, sizeof *candidate);
+    switch ((*index)++) {
+    case 0:
+        if (!named || !*named)
+            return next_candidate(fmu, index, candidate);
+        snprintf(candidate->origin, sizeof candidate->origin, "FSR_FMU_PYTHON");
+        snprintf(candidate->executable, sizeof candidate->executable, "%s", named);
+        return 1;
+    case 1:
+        snprintf(candidate->origin, sizeof candidate->origin, "the build's interpreter");
+        snprintf(candidate->executable, sizeof candidate->executable, "%s", fmu->python);
+        return 1;
+    case 2:
+        snprintf(candidate->origin, sizeof candidate->origin, "python3 on PATH");
+        if (!on_path("python3", candidate->executable, sizeof candidate->executable)) {
+            candidate->executable[0] = '\0';
+            snprintf(candidate->problem, sizeof candidate->problem, "not found");
+        }
+        return 1;
+    default:
+        return 0;
+    }
+}
+
+/* a host without Python: the first candidate that passes its checks, started; `report`: which
+ * (and the candidates refused before it) or why none; `site`: its site-packages */
+static int start_own_python(const Instance *fmu, char *report, size_t size, char *site, size_t site_size)
+{
+    Candidate candidate;
+    char refused[MESSAGE_SIZE] = "";
+    size_t n = 0;
+    for (int index = 0; next_candidate(fmu, &index, &candidate);) {
+        if (!candidate.problem[0] && probe(&candidate, fmu) && load_libpython(&candidate)) {
+            if (!initialize(&candidate)) {
+                snprintf(shared->failure, sizeof shared->failure, "%s %s: %s", candidate.origin,
+                         candidate.executable, candidate.problem);
+                snprintf(report, size, "%s", shared->failure);
+                return 0;
+            }
+            dlopen(candidate.libpython, RTLD_NOW | RTLD_NOLOAD | RTLD_GLOBAL); /* for extension modules */
+            snprintf(report, size, "started Python %s of %s %s (libpython %s, home %s)%s%s", candidate.version,
+                     candidate.origin, candidate.executable, candidate.libpython, candidate.home,
+                     n ? "; refused before it: " : "", refused);
+            snprintf(site, site_size, "%s", candidate.site);
+            return 1;
+        }
+        n += (size_t)snprintf(refused + n, sizeof refused - n, "%s%s%s%s: %s", n ? "; " : "", candidate.origin,
+                              candidate.executable[0] ? " " : "", candidate.executable, candidate.problem);
+        n = n < sizeof refused ? n : sizeof refused - 1;
+    }
+    snprintf(report, size, "no Python to start: %s", refused);
+    return 0;
+}
+
+/* Python resolved and running, the host's or one started here; *started: by this call (then
+ * `site` holds the site-packages of its python); `report` says which, or why none */
+static int start_python(const Instance *fmu, int *started, char *site, size_t site_size, char *report, size_t size)
+{
+    pthread_mutex_lock(&shared->lock);
+    int (*running)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    int ok = python_ready;
+    *started = 0;
+    report[0] = '\0';
+    if (!ok && running && running()) { /* the host's interpreter, or the one another FMU started */
+        ok = resolve_running(RTLD_DEFAULT, report, size) && minor_version(py.GetVersion());
+        if (ok)
+            snprintf(report, size, "uses the process's Python %.*s", (int)strcspn(py.GetVersion(), " "), py.GetVersion());
+        else if (!report[0])
+            snprintf(report, size, "the Python of this process is %.12s: this FMU needs 3.10 or later", py.GetVersion());
+    } else if (!ok && shared->failure[0]) {
+        snprintf(report, size, "Python failed to start earlier in this process: %s", shared->failure);
+    } else if (!ok) {
+        ok = *started = start_own_python(fmu, report, size, site, site_size);
+    }
+    python_ready = ok;
+    pthread_mutex_unlock(&shared->lock);
     return ok;
 }
 
-/* the FMU's folder on sys.path, fmi2_host imported and prepared (GIL held) */
-static int load_host(Instance *fmu, int started, const char *call)
+/* the FMU's folder on sys.path and fmi2_host imported; `site`: the site-packages of the python
+ * whose interpreter this call started (fmi2_host.prepare adds them), else NULL (GIL held) */
+static int load_host(Instance *fmu, const char *site, const char *call)
 {
     PyObject *sys = py.ImportModule("sys");
     PyObject *path = sys ? py.GetAttrString(sys, "path") : NULL;
@@ -460,12 +727,12 @@ static int load_host(Instance *fmu, int started, const char *call)
         if (*object)
             py.DecRef(*object);
     fmu->host = ok ? py.ImportModule(fmu->host_module) : NULL;
-    if (fmu->host) {
+    if (fmu->host && site) {
         PyObject *prepare = py.GetAttrString(fmu->host, "prepare");
-        PyObject *site = py.FromString(fmu->site), *flag = py.FromLong(started);
-        PyObject *result = prepare && site && flag ? py.Call(prepare, site, flag, NULL) : NULL;
+        PyObject *folders = py.FromString(site);
+        PyObject *result = prepare && folders ? py.Call(prepare, folders, NULL) : NULL;
         ok = result != NULL;
-        for (PyObject **object = (PyObject *[]){prepare, site, flag, result}, **end = object + 4; object < end; ++object)
+        for (PyObject **object = (PyObject *[]){prepare, folders, result}, **end = object + 3; object < end; ++object)
             if (*object)
                 py.DecRef(*object);
     }
@@ -522,8 +789,7 @@ static int read_configuration(Instance *fmu, char *why, size_t size)
     }
     struct { const char *key; char **field; } keys[] = {
         {"guid", &fmu->guid}, {"module", &fmu->module}, {"class", &fmu->slave_class},
-        {"host", &fmu->host_module}, {"libpython", &fmu->libpython},
-        {"python_version", &fmu->python_version}, {"python_home", &fmu->python_home}, {"site", &fmu->site}};
+        {"host", &fmu->host_module}, {"python", &fmu->python}};
     while (fgets(line, sizeof line, stream)) {
         line[strcspn(line, "\r\n")] = '\0';
         char *equals = strchr(line, '=');
@@ -546,7 +812,7 @@ static int read_configuration(Instance *fmu, char *why, size_t size)
 static void free_instance(Instance *fmu)
 {
     char **fields[] = {&fmu->name, &fmu->resources, &fmu->guid, &fmu->module, &fmu->slave_class,
-                       &fmu->host_module, &fmu->libpython, &fmu->python_version, &fmu->python_home, &fmu->site};
+                       &fmu->host_module, &fmu->python};
     for (size_t i = 0; i < sizeof fields / sizeof *fields; ++i)
         free(*fields[i]);
     free(fmu);
@@ -560,7 +826,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
                                      fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                                      fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    char why[MESSAGE_SIZE] = "";
+    char why[MESSAGE_SIZE] = "", site[8192];
     int started = 0;
     if (!instanceName || !functions)
         return NULL;
@@ -581,9 +847,11 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         snprintf(why, sizeof why, "no resource location");
     else if (read_configuration(fmu, why, sizeof why) && (!fmuGUID || strcmp(fmuGUID, fmu->guid) != 0))
         snprintf(why, sizeof why, "GUID %s is not this FMU's %s", fmuGUID ? fmuGUID : "(NULL)", fmu->guid);
-    if (!why[0] && start_python(fmu, &started, why, sizeof why)) {
+    if (!why[0] && start_python(fmu, &started, site, sizeof site, why, sizeof why)) {
+        if (why[0]) /* which Python, when this call found it */
+            log_message(fmu, fmi2OK, "fmi2Instantiate: %s", why);
         PyGILState_STATE gil = py.GILEnsure();
-        int ok = load_host(fmu, started, "fmi2Instantiate") && create_slave(fmu, "fmi2Instantiate")
+        int ok = load_host(fmu, started ? site : NULL, "fmi2Instantiate") && create_slave(fmu, "fmi2Instantiate")
                  && drain_log(fmu, "fmi2Instantiate") == fmi2OK;
         if (!ok) {
             release_slave(fmu);

@@ -21,9 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _dgesv
 
-from .robot import N_ELASTIC, N_Q, N_RIGID, Robot
+from .robot import N_ELASTIC, N_Q, N_RIGID, Robot, lapack
 
 _R = slice(0, N_RIGID)
 _E = slice(N_RIGID, N_Q)
@@ -70,7 +69,7 @@ class Partition:
     def _coupling(self) -> np.ndarray:
         """M_re^T M_r^-1 (e, r), the factor of every correction in Eq. (63): LAPACK dgesv
         directly (numpy's solve calls it too, at three times the cost on these sizes)."""
-        _, _, solved, info = _dgesv(self.M_r, self.M_re)
+        _, _, solved, info = lapack("dgesv")(self.M_r, self.M_re)
         if info != 0:
             raise np.linalg.LinAlgError(f"the rigid mass matrix M_r is singular (dgesv info {info})")
         return solved.T  # M_r is symmetric

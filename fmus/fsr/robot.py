@@ -73,11 +73,11 @@ Every function accepts leading batch dimensions (..., 16) and broadcasts q again
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, fields
 from itertools import chain
 
 import numpy as np
-from scipy.linalg.lapack import dposv
 
 from .modal import N_MODES, ArmIntegrals, mode_shapes
 
@@ -622,11 +622,20 @@ def _arm_dots(a: list, b: list) -> tuple:
             a[5] * b[5] + a[6] * b[6] + a[7] * b[7] + a[8] * b[8] + a[9] * b[9])
 
 
+@functools.cache
+def lapack(name: str):
+    """scipy's LAPACK routine `name`, imported when first called: only the numpy paths (the
+    models without their compiled kernels) and the build call them, so that a host Python
+    running the compiled kernels needs numpy alone."""
+    from scipy.linalg import lapack as routines
+    return getattr(routines, name)
+
+
 def _solve_spd(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """x with M x = rhs, M symmetric positive definite (..., 16, 16), overwritten; rhs (..., 16).
     One system: LAPACK dposv (Cholesky), a tenth of np.linalg.solve's cost; batches: np.linalg.solve."""
     if M.ndim == 2 and rhs.ndim == 1:
-        _, x, info = dposv(M.T, rhs, 0, 1)  # M.T: M in Fortran order; upper triangle, overwritten
+        _, x, info = lapack("dposv")(M.T, rhs, 0, 1)  # M.T: M in Fortran order; upper triangle, overwritten
         if info != 0:
             raise np.linalg.LinAlgError(f"the mass matrix is not positive definite (dposv info {info})")
         return x

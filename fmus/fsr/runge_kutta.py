@@ -4,15 +4,19 @@ DP8 is the pair of Dormand and Prince of order 8 with embedded results of orders
 (DOP853; Hairer, Norsett and Wanner, Solving Ordinary Differential Equations I, 2nd ed.,
 Sec. II.10): twelve stages. Its coefficients are scipy's (`scipy.integrate._ivp.
 dop853_coefficients`, the published tableau), not retyped; the tests check its order
-conditions. The plant's numpy model (fsr.plant) and its compiled kernel (fsr.native) both
-take the scheme from here.
+conditions. `master build` saves them beside this file (`save_tableau`), so that an FMU reads
+them with numpy alone; from the sources they come from scipy. The plant's numpy model
+(fsr.plant) and its compiled kernel (fsr.native) both take the scheme from here.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
-from scipy.integrate._ivp import dop853_coefficients as _dop853
+
+#: DP8's coefficients as `master build` saves them in the FMUs' copy of this package
+SAVED = Path(__file__).resolve().parent / "dop853.npz"
 
 
 @dataclass(frozen=True)
@@ -39,7 +43,21 @@ def _frozen(values) -> np.ndarray:
     return array
 
 
-#: the Dormand-Prince 8(5,3) tableau, its twelve stages (the thirteenth weight of its
-#: error estimates, on f(x_new), is zero)
-DP8 = ButcherTableau(a=_frozen(_dop853.A[:_dop853.N_STAGES, :_dop853.N_STAGES]), b=_frozen(_dop853.B),
-                     e5=_frozen(_dop853.E5[:_dop853.N_STAGES]), e3=_frozen(_dop853.E3[:_dop853.N_STAGES]))
+def _dop853() -> dict[str, np.ndarray]:
+    """The twelve stages of scipy's DOP853 tableau (the thirteenth weight of its error
+    estimates, on f(x_new), is zero): saved, or from scipy."""
+    if SAVED.is_file():
+        with np.load(SAVED) as saved:
+            return dict(saved)
+    from scipy.integrate._ivp import dop853_coefficients as published
+    n = published.N_STAGES
+    return {"a": published.A[:n, :n], "b": published.B, "e5": published.E5[:n], "e3": published.E3[:n]}
+
+
+def save_tableau() -> None:
+    """Save DP8's coefficients as SAVED (the build, in the FMUs' copy of this package)."""
+    np.savez(SAVED, **_dop853())
+
+
+#: the Dormand-Prince 8(5,3) tableau
+DP8 = ButcherTableau(**{name: _frozen(values) for name, values in _dop853().items()})

@@ -24,7 +24,8 @@ started from the polynomial extrapolation of the last solutions Newton produced;
 solution is checked: its relative residual ||Res(Khat)||_F / ||Khat||_F of Eq. (57) must
 fall below RICCATI_TOLERANCE and Ahat - Bhat Kgain must be Schur stable (a Lyapunov
 certificate, see `lyapunov_certificate`, else the eigenvalues), else (and at the first
-sample) scipy's solve_discrete_are is used and its solution checked the same way. The
+sample) scipy's solve_discrete_are is used (in a Python without scipy, a doubling
+algorithm in numpy) and its solution checked the same way. The
 spectral radius of the closed loop, a diagnostic, is computed only when it is asked for.
 
 When the compiled kernel (`fsr.lqr_native`) is built, VibrationController runs the whole
@@ -42,12 +43,10 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
-import scipy.linalg.lapack
 
 from . import lqr_native
 from .partition import Partition
-from .robot import N_RIGID, Robot
+from .robot import N_RIGID, Robot, lapack
 from .vibration_model import DesignModel
 
 N_E = 10          # elastic coordinates, xi1 (5) and xi2 (5)
@@ -74,8 +73,6 @@ DESIGN_MODELS = {0: "Eq. (51): M_e, C_e, K_e", 1: "Eq. (64): M_e*, C_e, K_e",
 COMPENSATIONS = {0: "none", 1: "Eq. (50) with qdd_r(k-1)", 2: "Eq. (59) with u_r(k)"}
 STATE_SOURCES = {0: "sensor readings w, w' through Eq. (11)", 1: "q, qd"}
 
-_dgesv, _dgeev, _dpotrf = (scipy.linalg.lapack.dgesv, scipy.linalg.lapack.dgeev,
-                           scipy.linalg.lapack.dpotrf)
 _EPS = np.finfo(float).eps
 _EYE_E = np.eye(N_E)
 _A_PATTERN = np.eye(N_X, k=N_E)  # the [0, I] rows of A in Eq. (54)
@@ -147,7 +144,7 @@ def design_matrices(blocks: Partition, design_model: int):
 def state_space(M, C, K_d):
     """A (20, 20) [1, 1/s, 1/s^2] and B (20, 10) [1/kg-like] of Eq. (54): M^-1 K_d, M^-1 C
     and M^-1 from one LU factorisation of M (LAPACK dgesv)."""
-    _, _, solved, info = _dgesv(M, np.concatenate((K_d, C, _EYE_E), axis=1))
+    _, _, solved, info = lapack("dgesv")(M, np.concatenate((K_d, C, _EYE_E), axis=1))
     if info != 0:
         raise np.linalg.LinAlgError(f"the design-model mass matrix is singular (dgesv info {info})")
     A = _A_PATTERN.copy()
@@ -164,7 +161,8 @@ def zero_order_hold(A, B, T: float):
     augmented = np.zeros((n + m, n + m))
     augmented[:n, :n] = A * T
     augmented[:n, n:] = B * T
-    E = scipy.linalg.expm(augmented)
+    from scipy.linalg import expm  # the numpy path only: the kernel has its own exponential
+    E = expm(augmented)
     return E[:n, :n], E[:n, n:]
 
 
@@ -175,7 +173,7 @@ def riccati_residual(AB, Q, R, Khat):
     AB = [Ahat Bhat] (20, 30). The three products X^T Khat Y (X, Y = Ahat, Bhat) are the
     blocks of one AB^T Khat AB."""
     W = AB.T @ (Khat @ AB)
-    _, _, gain, info = _dgesv(R + W[N_X:, N_X:], W[N_X:, :N_X])
+    _, _, gain, info = lapack("dgesv")(R + W[N_X:, N_X:], W[N_X:, :N_X])
     if info != 0:
         raise np.linalg.LinAlgError(f"R + Bhat^T Khat Bhat is singular (dgesv info {info})")
     residual = W[:N_X, :N_X] - Khat - W[:N_X, N_X:] @ gain + Q
@@ -209,8 +207,12 @@ def solve_stein(Acl, W, enough: float = 0.0):
 
 
 def spectral_radius(matrix) -> float:
-    """max |eig| of a square matrix (LAPACK dgeev, eigenvalues only)."""
-    real, imaginary, _, _, info = _dgeev(matrix, compute_vl=0, compute_vr=0)
+    """max |eig| of a square matrix (LAPACK dgeev, eigenvalues only; numpy's, which calls
+    dgeev too, in a Python without scipy)."""
+    try:
+        real, imaginary, _, _, info = lapack("dgeev")(matrix, compute_vl=0, compute_vr=0)
+    except ImportError:
+        return float(np.abs(np.linalg.eigvals(matrix)).max())
     if info != 0:
         raise np.linalg.LinAlgError(f"eigenvalues did not converge (dgeev info {info})")
     return float(np.hypot(real, imaginary).max())
@@ -237,11 +239,11 @@ def lyapunov_certificate(closed, Khat) -> bool:
     gain solved in floating point, r = Bhat^T Khat Ahat - S Kgain != 0 adds
     (Kgain^T r + r^T Kgain) / 2 to W, which is why W is formed directly.)
     """
-    if _dpotrf(Khat)[1] != 0:
+    if lapack("dpotrf")(Khat)[1] != 0:
         return False
     W = Khat - closed.T @ (Khat @ closed)
     W.flat[::N_X + 1] -= _EPS * (21.0 * np.vdot(closed, closed) + 1.0) * math.sqrt(np.vdot(Khat, Khat))
-    return _dpotrf(W)[1] == 0
+    return lapack("dpotrf")(W)[1] == 0
 
 
 def extrapolate(times, values, t: float):
@@ -355,22 +357,59 @@ class RiccatiSolver:
 
 
 def reference_solution(Ahat, Bhat, Q, R) -> np.ndarray:
-    """Khat (20, 20) of Eq. (57) by scipy's solve_discrete_are (the reference solver)."""
+    """Khat (20, 20) of Eq. (57) by scipy's solve_discrete_are (the reference solver), or,
+    in a Python without scipy, by `doubling_solution`."""
     try:
-        return scipy.linalg.solve_discrete_are(Ahat, Bhat, Q, R)
+        from scipy.linalg import solve_discrete_are
+    except ImportError:
+        return doubling_solution(Ahat, Bhat, Q, R)
+    try:
+        return solve_discrete_are(Ahat, Bhat, Q, R)
     except (np.linalg.LinAlgError, ValueError) as error:
         raise LqrNumericalError(f"Riccati equation (57) unsolvable: {error}") from error
 
 
+def doubling_solution(Ahat, Bhat, Q, R) -> np.ndarray:
+    """Khat (20, 20) of Eq. (57) by the structure-preserving doubling algorithm (Chu, Fan and
+    Lin, 2005) in numpy: the reference where scipy is not installed. Each step doubles the
+    horizon of the Riccati recursion (H_k is its solution over 2^k samples), so that
+    DOUBLING_STEPS reach any loop whose closed-loop spectral radius is below 1 - 1e-11; the
+    callers check the answer (its residual and stability) as they check scipy's."""
+    A, G, H = Ahat, Bhat @ np.linalg.solve(R, Bhat.T), Q
+    identity = np.eye(len(A))
+    for _ in range(DOUBLING_STEPS):
+        W = identity + G @ H
+        A_W, G_W = np.linalg.solve(W.T, A.T).T, np.linalg.solve(W, G)  # A W^-1, W^-1 G
+        H_next = H + A.T @ H @ np.linalg.solve(W, A)
+        A, G = A_W @ A, G + A @ G_W @ A.T
+        if not np.all(np.isfinite(H_next)):
+            raise LqrNumericalError("Riccati equation (57) unsolvable: the doubling diverged")
+        converged = np.linalg.norm(H_next - H) <= _EPS * np.linalg.norm(H_next)
+        H = 0.5 * (H_next + H_next.T)
+        if converged:
+            break
+    return H
+
+
 # ---------------------------------------------------------------------------- sensors, actuators
+def block_diagonal(blocks: list[np.ndarray]) -> np.ndarray:
+    """The block-diagonal matrix of the 2-D `blocks` (scipy.linalg.block_diag's)."""
+    out = np.zeros(tuple(np.sum([block.shape for block in blocks], axis=0)))
+    row = column = 0
+    for block in blocks:
+        out[row:row + block.shape[0], column:column + block.shape[1]] = block
+        row, column = row + block.shape[0], column + block.shape[1]
+    return out
+
+
 class Collocation:
     """The sensors (Eq. 11) and actuators (Eqs. 16, A7-A8) of one robot's arms."""
 
     def __init__(self, robot: Robot):
         arms = robot.arms
         self.sensor_inverse = [np.linalg.inv(arm.Phi_st) for arm in arms]   # (5, 5) each
-        inverse = scipy.linalg.block_diag(*[np.linalg.inv(arm.ddPhi_st.T) for arm in arms])
-        slopes = scipy.linalg.block_diag(*[arm.dPhi_L[:, None] for arm in arms])  # Phi_i'(L_i)
+        inverse = block_diagonal([np.linalg.inv(arm.ddPhi_st.T) for arm in arms])
+        slopes = block_diagonal([arm.dPhi_L[:, None] for arm in arms])  # Phi_i'(L_i)
         self.actuator_inverse = inverse                  # (10, 10): G_1^-1, G_2^-1
         self.joint_load = inverse @ slopes               # (10, 2): G_i^-1 Phi_i'(L_i)
 
