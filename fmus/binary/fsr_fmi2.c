@@ -159,27 +159,26 @@ _Static_assert(sizeof(void *) == 8 && sizeof(wchar_t) == 4, "the PyConfig layout
 
 /* What every copy of this binary in the process shares (each FMU has a copy, with statics of
  * its own): the lock around finding and starting Python, and why starting it failed, if it
- * did. The first copy loaded publishes its own; dlopen runs constructors under the loader's
- * lock, so two copies loaded at once cannot both publish. */
+ * did. Each copy publishes its own (itself made RTLD_GLOBAL), then takes the first one
+ * published: the global scope only grows at its end, so every copy takes the same. */
 typedef struct {
     pthread_mutex_t lock;
     char failure[MESSAGE_SIZE];
 } Shared;
 static Shared own_shared = {PTHREAD_MUTEX_INITIALIZER, ""};
 static Shared *shared = &own_shared;
+static pthread_once_t shared_found = PTHREAD_ONCE_INIT;
 static int python_ready = 0; /* this copy's `py` is resolved and the interpreter runs */
 
 EXPORT Shared *fsr_fmi2_shared_1(void) { return &own_shared; }
 
-__attribute__((constructor)) static void find_shared(void)
+static void find_shared(void)
 {
-    Shared *(*published)(void) = (Shared * (*)(void)) dlsym(RTLD_DEFAULT, "fsr_fmi2_shared_1");
     Dl_info self;
-    if (published) {
-        shared = published();
-    } else if (dladdr((void *)find_shared, &self) && self.dli_fname) {
-        dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_GLOBAL); /* publish fsr_fmi2_shared_1 */
-    }
+    if (dladdr((void *)find_shared, &self) && self.dli_fname)
+        dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_GLOBAL);
+    Shared *(*first)(void) = (Shared * (*)(void)) dlsym(RTLD_DEFAULT, "fsr_fmi2_shared_1");
+    shared = first ? first() : &own_shared;
 }
 
 /* ------------------------------------------------------------------ instance */
@@ -690,31 +689,6 @@ static int start_own_python(const Instance *fmu, char *report, size_t size, char
     return 0;
 }
 
-/* Python resolved and running, the host's or one started here; *started: by this call (then
- * `site` holds the site-packages of its python); `report` says which, or why none */
-static int start_python(const Instance *fmu, int *started, char *site, size_t site_size, char *report, size_t size)
-{
-    pthread_mutex_lock(&shared->lock);
-    int (*running)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    int ok = python_ready;
-    *started = 0;
-    report[0] = '\0';
-    if (!ok && running && running()) { /* the host's interpreter, or the one another FMU started */
-        ok = resolve_running(RTLD_DEFAULT, report, size) && minor_version(py.GetVersion());
-        if (ok)
-            snprintf(report, size, "uses the process's Python %.*s", (int)strcspn(py.GetVersion(), " "), py.GetVersion());
-        else if (!report[0])
-            snprintf(report, size, "the Python of this process is %.12s: this FMU needs 3.10 or later", py.GetVersion());
-    } else if (!ok && shared->failure[0]) {
-        snprintf(report, size, "Python failed to start earlier in this process: %s", shared->failure);
-    } else if (!ok) {
-        ok = *started = start_own_python(fmu, report, size, site, site_size);
-    }
-    python_ready = ok;
-    pthread_mutex_unlock(&shared->lock);
-    return ok;
-}
-
 /* the FMU's folder on sys.path and fmi2_host imported; `site`: the site-packages of the python
  * whose interpreter this call started (fmi2_host.prepare adds them), else NULL (GIL held) */
 static int load_host(Instance *fmu, const char *site, const char *call)
@@ -741,6 +715,46 @@ static int load_host(Instance *fmu, const char *site, const char *call)
         return 0;
     }
     return 1;
+}
+
+/* Python resolved and running, the host's or one started here (which is logged); a Python
+ * started here has the site-packages of its python on sys.path before the shared lock is
+ * released (another FMU's thread may import at once), added through this FMU's fmi2_host,
+ * then loaded: false with the reason in `why` (empty when logged already) */
+static int start_python(Instance *fmu, char *why, size_t size)
+{
+    char site[8192];
+    pthread_once(&shared_found, find_shared);
+    pthread_mutex_lock(&shared->lock);
+    int (*running)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    int ok = python_ready, started = 0;
+    why[0] = '\0';
+    if (!ok && running && running()) { /* the host's interpreter, or the one another FMU started */
+        ok = resolve_running(RTLD_DEFAULT, why, size) && minor_version(py.GetVersion());
+        if (ok)
+            snprintf(why, size, "uses the process's Python %.*s", (int)strcspn(py.GetVersion(), " "), py.GetVersion());
+        else if (!why[0])
+            snprintf(why, size, "the Python of this process is %.12s: this FMU needs 3.10 or later", py.GetVersion());
+    } else if (!ok && shared->failure[0]) {
+        snprintf(why, size, "Python failed to start earlier in this process: %s", shared->failure);
+    } else if (!ok) {
+        ok = started = start_own_python(fmu, why, size, site, sizeof site);
+    }
+    python_ready = ok;
+    if (ok && why[0]) /* which Python, when this call found it */
+        log_message(fmu, fmi2OK, "fmi2Instantiate: %s", why);
+    if (started) {
+        PyGILState_STATE gil = py.GILEnsure();
+        ok = load_host(fmu, site, "fmi2Instantiate");
+        if (!ok && fmu->host)
+            py.DecRef(fmu->host);
+        fmu->host = ok ? fmu->host : NULL;
+        py.GILRelease(gil);
+    }
+    pthread_mutex_unlock(&shared->lock);
+    if (ok || started)
+        why[0] = '\0';
+    return ok;
 }
 
 /* ------------------------------------------------------------------ the FMU's configuration */
@@ -826,8 +840,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
                                      fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                                      fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    char why[MESSAGE_SIZE] = "", site[8192];
-    int started = 0;
+    char why[MESSAGE_SIZE] = "";
     if (!instanceName || !functions)
         return NULL;
     Instance *fmu = calloc(1, sizeof *fmu);
@@ -847,11 +860,9 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         snprintf(why, sizeof why, "no resource location");
     else if (read_configuration(fmu, why, sizeof why) && (!fmuGUID || strcmp(fmuGUID, fmu->guid) != 0))
         snprintf(why, sizeof why, "GUID %s is not this FMU's %s", fmuGUID ? fmuGUID : "(NULL)", fmu->guid);
-    if (!why[0] && start_python(fmu, &started, site, sizeof site, why, sizeof why)) {
-        if (why[0]) /* which Python, when this call found it */
-            log_message(fmu, fmi2OK, "fmi2Instantiate: %s", why);
+    if (!why[0] && start_python(fmu, why, sizeof why)) {
         PyGILState_STATE gil = py.GILEnsure();
-        int ok = load_host(fmu, started ? site : NULL, "fmi2Instantiate") && create_slave(fmu, "fmi2Instantiate")
+        int ok = (fmu->host || load_host(fmu, NULL, "fmi2Instantiate")) && create_slave(fmu, "fmi2Instantiate")
                  && drain_log(fmu, "fmi2Instantiate") == fmi2OK;
         if (!ok) {
             release_slave(fmu);
@@ -864,7 +875,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         free_instance(fmu); /* the reason is logged */
         return NULL;
     }
-    if (fmu->name)
+    if (fmu->name && why[0])
         log_message(fmu, fmi2Error, "fmi2Instantiate: %s", why);
     free_instance(fmu);
     return NULL;

@@ -17,6 +17,12 @@
  *   threads:N:STEPS:H:VRS       N threads at once, each with its own instance from instantiate
  *                               to free (STEPS steps of H), then a line "row i v..." of each
  *                               thread's Reals VRS (at most 64); the worst status of all
+ *   fmu|BINARY|RESOURCE_URI|GUID  (one argument) loads another FMU, current from now on
+ *   together:STEPS:H            one thread for each FMU loaded (the first included), each
+ *                               instantiating at the same instant (logging on), then as
+ *                               threads (no VRS)
+ *   case:NAME                   the calls after it are a new case: prints "case:NAME -> begin"
+ *                               on stdout and "case:NAME" on stderr; instances count from 0
  *   getreal:VRS  setreal:VRS:VALUES  getinteger:VRS  setinteger:VRS:VALUES
  *   getboolean:VRS  setboolean:VRS:VALUES  getstring:VRS  setstring:VRS:VALUES
  *   status  realstatus  integerstatus  booleanstatus  stringstatus
@@ -37,8 +43,13 @@
 #define MAX_VALUES 4096
 #define MAX_INSTANCES 256
 
-static void *binary;
-static void *symbol(const char *name)
+#define MAX_FMUS 8
+
+/* the FMUs loaded: the binary, its resource URI and GUID; the last one is current */
+static struct { void *binary; const char *resources, *guid; } fmus[MAX_FMUS];
+static size_t n_fmus = 0;
+
+static void *symbol(void *binary, const char *name)
 {
     void *address = dlsym(binary, name);
     if (!address) {
@@ -47,7 +58,22 @@ static void *symbol(const char *name)
     }
     return address;
 }
-#define F(name) ((name##TYPE *)symbol(#name))
+#define F(name) ((name##TYPE *)symbol(fmus[n_fmus - 1].binary, #name))
+#define FW(name) ((name##TYPE *)symbol(w->binary, #name))
+
+/* load the FMU whose binary is at `path`; false when it cannot be loaded */
+static int load(const char *path, const char *resources, const char *guid)
+{
+    void *binary = n_fmus < MAX_FMUS ? dlopen(path, RTLD_NOW | RTLD_LOCAL) : NULL;
+    if (!binary) {
+        fprintf(stderr, "fmi2_host: %s: %s\n", path, n_fmus < MAX_FMUS ? dlerror() : "too many FMUs");
+        return 0;
+    }
+    fmus[n_fmus].binary = binary;
+    fmus[n_fmus].resources = resources;
+    fmus[n_fmus++].guid = guid;
+    return 1;
+}
 
 static void logger(fmi2ComponentEnvironment environment, fmi2String instance, fmi2Status status,
                    fmi2String category, fmi2String message, ...)
@@ -65,7 +91,9 @@ static const char *const STATUS[] = {"OK", "Warning", "Discard", "Error", "Fatal
 
 /* one thread of "threads": its own instance from instantiate to free, then the Reals vr */
 typedef struct {
+    void *binary;
     const char *guid, *resources;
+    pthread_barrier_t *start; /* NULL, or every worker instantiates when all are ready */
     long steps;
     double h;
     size_t n;
@@ -79,22 +107,24 @@ static void *work(void *argument)
 {
     Worker *w = argument;
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = F(fmi2Instantiate)(w->name, fmi2CoSimulation, w->guid, w->resources, &callbacks, fmi2False, fmi2False);
+    if (w->start)
+        pthread_barrier_wait(w->start);
+    fmi2Component c = FW(fmi2Instantiate)(w->name, fmi2CoSimulation, w->guid, w->resources, &callbacks, fmi2False, w->start != NULL);
     w->status = c ? fmi2OK : fmi2Fatal;
     if (c && w->status == fmi2OK)
-        w->status = F(fmi2SetupExperiment)(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+        w->status = FW(fmi2SetupExperiment)(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
     if (c && w->status == fmi2OK)
-        w->status = F(fmi2EnterInitializationMode)(c);
+        w->status = FW(fmi2EnterInitializationMode)(c);
     if (c && w->status == fmi2OK)
-        w->status = F(fmi2ExitInitializationMode)(c);
+        w->status = FW(fmi2ExitInitializationMode)(c);
     for (long k = 0; c && k < w->steps && w->status == fmi2OK; ++k)
-        w->status = F(fmi2DoStep)(c, k * w->h, w->h, fmi2True);
+        w->status = FW(fmi2DoStep)(c, k * w->h, w->h, fmi2True);
     if (c && w->status == fmi2OK)
-        w->status = F(fmi2GetReal)(c, w->vr, w->n, w->values);
+        w->status = FW(fmi2GetReal)(c, w->vr, w->n, w->values);
     if (c && w->status == fmi2OK)
-        w->status = F(fmi2Terminate)(c);
+        w->status = FW(fmi2Terminate)(c);
     if (c)
-        F(fmi2FreeInstance)(c);
+        FW(fmi2FreeInstance)(c);
     return NULL;
 }
 
@@ -132,14 +162,17 @@ int main(int argc, char **argv)
         fprintf(stderr, "usage: fmi2_host BINARY RESOURCE_URI GUID CALL...\n");
         return 3;
     }
-    binary = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-    if (!binary) {
-        fprintf(stderr, "fmi2_host: %s\n", dlerror());
+    if (!load(argv[1], argv[2], argv[3]))
         return 2;
-    }
     for (int a = 4; a < argc; ++a) {
         char call[4096];
         snprintf(call, sizeof call, "%s", argv[a]);
+        if (!strncmp(call, "fmu|", 4)) {
+            char *path = strtok(call + 4, "|"), *resources = strtok(NULL, "|"), *guid = strtok(NULL, "|");
+            if (!path || !resources || !guid || !load(path, strdup(resources), strdup(guid)))
+                return 2;
+            continue;
+        }
         char *name = strtok(call, ":"), *first = strtok(NULL, ":"), *second = strtok(NULL, ":");
         char *third = strtok(NULL, ":"), *fourth = strtok(NULL, ":");
         int status = -1;
@@ -147,7 +180,8 @@ int main(int argc, char **argv)
         if (!strcmp(name, "instantiate")) {
             char instance[32];
             snprintf(instance, sizeof instance, "i%zu", n_instances);
-            c = F(fmi2Instantiate)(instance, fmi2CoSimulation, argv[3], argv[2], &callbacks, fmi2False, fmi2True);
+            c = F(fmi2Instantiate)(instance, fmi2CoSimulation, fmus[n_fmus - 1].guid, fmus[n_fmus - 1].resources,
+                                   &callbacks, fmi2False, fmi2True);
             if (n_instances < MAX_INSTANCES)
                 instances[n_instances++] = c;
             printf("%s -> %s\n", argv[a], c ? "instance" : "null");
@@ -155,14 +189,27 @@ int main(int argc, char **argv)
         } else if (!strcmp(name, "platform") || !strcmp(name, "version")) {
             printf("%s -> %s\n", argv[a], name[0] == 'p' ? F(fmi2GetTypesPlatform)() : F(fmi2GetVersion)());
             continue;
-        } else if (!strcmp(name, "threads")) {
+        } else if (!strcmp(name, "case")) {
+            n_instances = 0;
+            c = NULL;
+            printf("%s -> begin\n", argv[a]);
+            fflush(stdout);
+            fprintf(stderr, "%s\n", argv[a]);
+            continue;
+        } else if (!strcmp(name, "threads") || !strcmp(name, "together")) {
             static Worker workers[16];
             pthread_t threads[16];
-            size_t count = strtoul(first, NULL, 10);
+            pthread_barrier_t start;
+            int together = name[1] == 'o';
+            size_t count = together ? n_fmus : strtoul(first, NULL, 10);
             count = count > 16 ? 16 : count;
-            n = references(fourth, vr);
+            n = together ? 0 : references(fourth, vr);
+            pthread_barrier_init(&start, NULL, (unsigned)count);
             for (size_t i = 0; i < count; ++i) {
-                workers[i] = (Worker){argv[3], argv[2], strtol(second, NULL, 10), strtod(third, NULL), n > 64 ? 64 : n, vr};
+                size_t f = together ? i : n_fmus - 1;
+                workers[i] = (Worker){fmus[f].binary, fmus[f].guid, fmus[f].resources, together ? &start : NULL,
+                                      strtol(together ? first : second, NULL, 10), strtod(together ? second : third, NULL),
+                                      n > 64 ? 64 : n, vr};
                 snprintf(workers[i].name, sizeof workers[i].name, "t%zu", i);
                 pthread_create(&threads[i], NULL, work, &workers[i]);
             }
@@ -176,6 +223,7 @@ int main(int argc, char **argv)
                 if (workers[i].status > status)
                     status = workers[i].status;
             }
+            pthread_barrier_destroy(&start);
         } else if (!strcmp(name, "use")) {
             size_t i = strtoul(first, NULL, 10);
             c = i < n_instances ? instances[i] : NULL;
