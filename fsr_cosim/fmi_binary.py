@@ -1,7 +1,8 @@
 """The project's own FMI 2.0 binary in every FMU that pythonfmu built.
 
 `compile_binary(fmus/binary)` compiles fmus/binary/fsr_fmi2.c with the machine's C compiler
-(`cc`, or $CC) against the FMI 2.0 headers that FMPy ships; `install(fmu, binary)` then
+(`cc`, or $CC) against the FMI 2.0 headers that FMPy ships (or takes it from the build cache,
+fsr.native.build_cache); `install(fmu, binary)` then
 rewrites a built .fmu in place:
 
 * isolation: every packed Python package (`fsr_<digest of its sources>` as fsr_cosim.build
@@ -28,8 +29,6 @@ import importlib.util
 import os
 import py_compile
 import re
-import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -49,24 +48,17 @@ class BinaryBuildError(RuntimeError):
 
 
 def compile_binary(source_dir: Path) -> bytes:
-    """The shared library compiled from source_dir/fsr_fmi2.c (bytes)."""
+    """The shared library compiled from source_dir/fsr_fmi2.c (bytes), or the one compiled before
+    from the same sources and headers by the same compiler (fsr.native.compile_shared's cache)."""
     import fmpy
+    from fsr.native import compile_shared
 
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not compiler:
-        raise BinaryBuildError("no C compiler (cc or gcc, or $CC)")
     headers = Path(fmpy.__file__).parent / "c-code"
     with tempfile.TemporaryDirectory(prefix="fsr_fmi2_") as folder:
-        target = Path(folder) / "fsr_fmi2.so"
-        command = [compiler, "-O2", "-Wall", "-fPIC", "-shared", "-fvisibility=hidden", "-Wl,-z,nodelete",
-                   "-Wl,-Bsymbolic",
-                   "-I", str(headers), "-o", str(target), str(source_dir / SOURCE), "-ldl", "-lpthread", "-lm"]
-        try:
-            result = subprocess.run(command, capture_output=True, text=True, check=False)
-        except OSError as error:
-            raise BinaryBuildError(f"the C compiler {compiler} could not be run: {error}") from error
-        if result.returncode != 0:
-            raise BinaryBuildError(f"{' '.join(command)} failed: {' '.join(result.stderr.split())}")
+        target = compile_shared(source_dir / SOURCE, Path(folder) / "fsr_fmi2.so",
+                                ["-O2", "-Wall", "-fvisibility=hidden", "-Wl,-z,nodelete", "-I", str(headers)],
+                                BinaryBuildError, "the FMI binary", headers=sorted(headers.glob("fmi2*.h")),
+                                libraries=["-ldl", "-lpthread"])
         return target.read_bytes()
 
 

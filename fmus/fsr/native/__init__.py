@@ -158,19 +158,54 @@ def build_kernel(folder: Path = HERE) -> Path:
     # -funroll-loops: a fifth less time a step, the same bits (no operation is reordered);
     # -ffp-contract=off: a*b + c rounded as Python rounds it
     return compile_shared(source, folder / LIBRARY, ["-O2", "-funroll-loops", "-ffp-contract=off"],
-                          KernelBuildError, "the plant's kernel")
+                          KernelBuildError, "the plant's kernel", headers=[folder / HEADER])
 
 
-def compile_shared(source: Path, target: Path, flags: list[str], error: type[Exception], what: str) -> Path:
-    """Compile the C file `source` into the shared library `target` with the machine's
-    compiler (`cc`, `gcc` or $CC) and `flags`; `error` (one line, naming `what`) when there is
-    no compiler or it fails. The library is written by rename: a process that has the old one
-    loaded keeps it."""
+def build_cache() -> Path:
+    """Where compiled libraries are kept for later builds: $FSR_BUILD_CACHE, else fsr-cosim/build
+    in $XDG_CACHE_HOME (~/.cache)."""
+    if os.environ.get("FSR_BUILD_CACHE"):
+        return Path(os.environ["FSR_BUILD_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fsr-cosim" / "build"
+
+
+@functools.cache
+def _compiler_identity(compiler: str) -> bytes:
+    """What distinguishes the compiler's output: its path and its --version."""
+    try:
+        version = subprocess.run([compiler, "--version"], capture_output=True, check=False).stdout
+    except OSError:
+        version = b""
+    return compiler.encode() + b"\0" + version
+
+
+def _cache_key(compiler: str, options: list[str], inputs: list[Path]) -> str:
+    """The digest of a compilation: the compiler, its options (the command but for the paths
+    of the source and the output) and the text of every input (the source and its headers)."""
+    digest = hashlib.sha256(_compiler_identity(compiler))
+    for part in [option.encode() for option in options] + [path.read_bytes() for path in inputs]:
+        digest.update(part + b"\0")
+    return digest.hexdigest()
+
+
+def compile_shared(source: Path, target: Path, flags: list[str], error: type[Exception], what: str,
+                   headers: list[Path] = (), libraries: list[str] = ()) -> Path:
+    """Compile the C file `source` (which includes `headers`) into the shared library `target`
+    with the machine's compiler (`cc`, `gcc` or $CC), `flags` and `libraries`; `error` (one
+    line, naming `what`) when there is no compiler or it fails. A library compiled before from
+    the same inputs by the same compiler is taken from build_cache() instead. The library is
+    written by rename: a process that has the old one loaded keeps it."""
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not compiler:
         raise error(f"no C compiler (cc or gcc, or $CC) to build {what}")
+    options = [*flags, "-fPIC", "-shared", *libraries, "-lm"]
+    cached = build_cache() / f"{_cache_key(compiler, options, [source, *headers])}.so"
     partial = target.parent / f".{target.name}.{os.getpid()}"
-    command = [compiler, *flags, "-fPIC", "-shared", "-o", str(partial), str(source), "-lm"]
+    if cached.is_file():
+        shutil.copyfile(cached, partial)
+        partial.replace(target)
+        return target
+    command = [compiler, *flags, "-fPIC", "-shared", "-o", str(partial), str(source), *libraries, "-lm"]
     try:
         result = subprocess.run(command, capture_output=True, text=True, check=False)
     except OSError as failure:
@@ -178,8 +213,20 @@ def compile_shared(source: Path, target: Path, flags: list[str], error: type[Exc
     if result.returncode != 0:
         partial.unlink(missing_ok=True)
         raise error(f"{' '.join(command)} failed: {' '.join(result.stderr.split())}")
+    _keep(partial, cached)
     partial.replace(target)
     return target
+
+
+def _keep(library: Path, cached: Path) -> None:
+    """A copy of `library` as `cached` (by rename: never half-written), if the cache is writable."""
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        copy = cached.with_name(f".{cached.name}.{os.getpid()}")
+        shutil.copyfile(library, copy)
+        copy.replace(cached)
+    except OSError:  # a cache that cannot be written only costs the next build its time
+        pass
 
 
 def _library(path: Path) -> ctypes.CDLL | None:
