@@ -118,7 +118,7 @@ def extracted(built_fmus, tmp_path_factory) -> dict[str, Extracted]:
 
 #: what the venvs of the other CPython versions hold: FMPy and numpy (and FMPy's own
 #: dependencies), no scipy: what a user who runs the FMUs needs
-OTHER_PYTHON_PACKAGES = ("fmpy==0.3.32", "numpy")
+FMPY = "fmpy==0.3.32"
 _VALID_VENV = ("import importlib.util, fmpy, numpy; "
                "assert fmpy.__version__ == '0.3.32' and importlib.util.find_spec('scipy') is None")
 
@@ -155,17 +155,25 @@ def other_cpythons() -> dict[str, str]:
     return found
 
 
-def venv_with_fmpy(python: str, folder: Path) -> Path:
-    """The python of folder's venv of `python` with OTHER_PYTHON_PACKAGES, made when there is no
-    valid one (in folder.partial, renamed when complete: a half-made venv is never taken)."""
-    target = folder / "bin" / "python"
+def venv_with_fmpy(python: str, folder: Path, numpy: str) -> Path | None:
+    """The python of folder's venv of `python` with FMPY and `numpy` (a requirement), made when
+    there is no valid one (in folder.partial, renamed when complete: a half-made venv is never
+    taken); None when pip cannot install them (remembered in folder.unavailable)."""
+    target, unavailable = folder / "bin" / "python", folder.with_name(folder.name + ".unavailable")
     if target.exists() and subprocess.run([str(target), "-c", _VALID_VENV], capture_output=True).returncode == 0:
         return target
+    if unavailable.exists():
+        return None
     partial = folder.with_name(folder.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
     subprocess.run([python, "-m", "venv", str(partial)], check=True, capture_output=True)
-    subprocess.run([str(partial / "bin" / "python"), "-m", "pip", "install", "-q", *OTHER_PYTHON_PACKAGES],
-                   check=True, capture_output=True, timeout=1800)
+    installed = subprocess.run([str(partial / "bin" / "python"), "-m", "pip", "install", "-q", FMPY, numpy],
+                               capture_output=True, text=True, timeout=1800)
+    if installed.returncode != 0 and "No matching distribution found for numpy" in installed.stderr:
+        unavailable.write_text(installed.stderr)
+        shutil.rmtree(partial)
+        return None
+    assert installed.returncode == 0, installed.stderr
     shutil.rmtree(folder, ignore_errors=True)
     partial.rename(folder)
     return target
@@ -174,8 +182,13 @@ def venv_with_fmpy(python: str, folder: Path) -> Path:
 @pytest.fixture(scope="session")
 def other_pythons() -> dict[str, Path]:
     """{"3.X": the python of a venv with fmpy and numpy only} of every other CPython version of
-    this machine (from 3.10 on), made once in cache_folder()/interop-venvs."""
+    this machine (from 3.10 on), made once in cache_folder()/interop-venvs: the build's numpy
+    version where that Python has it, else the newest it has."""
+    import numpy
+
     found = other_cpythons()
     if not found:
         pytest.skip("no other CPython version from 3.10 on is installed")
-    return {minor: venv_with_fmpy(python, cache_folder() / "interop-venvs" / minor) for minor, python in found.items()}
+    folder = cache_folder() / "interop-venvs"
+    return {minor: venv_with_fmpy(python, folder / f"{minor}-numpy{numpy.__version__}", f"numpy=={numpy.__version__}")
+            or venv_with_fmpy(python, folder / f"{minor}-numpy", "numpy") for minor, python in found.items()}
