@@ -179,6 +179,7 @@ def without_the_build(c_host, extracted, other_pythons, tmp_path_factory):
              "no such file": ("/nonexistent/python", str(folder / "empty"), ["instantiate", "free"]),
              **{case: (str(fake), str(folder / "empty"), ["instantiate", "instantiate", "free"]) for case, fake in fakes.items()},
              "nothing to find": ("", str(folder / "empty"), ["instantiate", "free"]),
+             "python3 on PATH": ("", str(other_pythons[first].parent), run_steps(plant, {})),
              "two FMUs at once": (str(other_pythons[first]), str(folder / "empty"), [lqr.load(), "together:5:0.001"])}
     script = [f"mount -t tmpfs none {shlex.quote(str(BUILD_VENV))} && mount -t tmpfs none "
               f"{shlex.quote(str(BUILD_PYTHON))} || exit 90"]
@@ -204,11 +205,14 @@ def test_a_host_without_python_runs_each_fmu_in_another_versions_venv(without_th
         assert [status for _, status in run.statuses].count("instance") == len(FMUS), run.log
         assert len(run.rows) == len(FMUS) * STEPS, run.log
         for index, name in enumerate(FMUS):
-            ours = np.array(run.rows[index * STEPS:(index + 1) * STEPS])
-            theirs = results[name]
-            outputs = [v.name for v in extracted[name].md.modelVariables if v.causality == "output"]
-            columns = [0, *(list(results[f"{name}.names"]).index(output) for output in outputs)]
-            assert np.array_equal(ours, theirs[1:, columns]), (minor, name)
+            assert_as_fmpy(run.rows[index * STEPS:(index + 1) * STEPS], results, name, extracted[name])
+
+
+def assert_as_fmpy(rows: list[list[float]], results, name: str, fmu) -> None:
+    """The C host's rows of `run_steps` (time, every output) equal FMPy's `results`, bit for bit."""
+    outputs = [v.name for v in fmu.md.modelVariables if v.causality == "output"]
+    columns = [0, *(list(results[f"{name}.names"]).index(output) for output in outputs)]
+    assert np.array_equal(np.array(rows), results[name][1:, columns]), name
 
 
 @pytest.mark.parametrize("case, messages", [
@@ -228,6 +232,17 @@ def test_a_python_that_cannot_start_gives_null_and_says_why(case, messages, with
     errors = [line for line in run.log.splitlines() if " 3 logStatusError: fmi2Instantiate: " in line]
     assert len(errors) == len(instantiations), run.log
     assert all(message in run.log for message in messages), run.log
+
+
+def test_without_fsr_fmu_python_a_host_takes_python3_on_path(without_the_build, other_pythons, other_results,
+                                                             extracted):
+    """The build's interpreter gone and FSR_FMU_PYTHON unset: python3 on PATH (a venv's bin)."""
+    first = sorted(other_pythons)[0]
+    run = without_the_build["python3 on PATH"]
+    assert run.returncode == 0 and run.statuses[0] == ("instantiate", "instance"), run.log
+    assert f"started Python {first} of python3 on PATH {other_pythons[first].parent}/python3" in run.log
+    assert f"refused before it: the build's interpreter {BUILD_VENV}/bin/python" in run.log
+    assert_as_fmpy(run.rows, other_results[first], "plant", extracted["plant"])
 
 
 def test_two_fmus_instantiated_at_once_from_two_threads_start_one_interpreter(without_the_build, other_pythons):
