@@ -1,7 +1,8 @@
 """The project's own FMI 2.0 binary in every FMU that pythonfmu built.
 
 `compile_binary(fmus/binary)` compiles fmus/binary/fsr_fmi2.c with the machine's C compiler
-(`cc`, or $CC) against the FMI 2.0 headers that FMPy ships; `install(fmu, binary)` then
+(`cc`, or $CC) against the FMI 2.0 headers that FMPy ships (or takes it from the build cache,
+fsr.native.build_cache); `install(fmu, binary)` then
 rewrites a built .fmu in place:
 
 * isolation: every packed Python package (`fsr_<digest of its sources>` as fsr_cosim.build
@@ -13,11 +14,11 @@ rewrites a built .fmu in place:
   was imported from when the host removes the first FMU's);
 * with a binary: binaries/linux64/<modelIdentifier>.so is replaced by it, and the FMU gets
   its Python half (fmus/binary/fmi2_host.py, renamed the same way) and resources/fsr_fmi2.txt,
-  which records the GUID, the module and class of the slave, and the Python of this build:
-  the libpython to open where the host has no Python (sysconfig's LIBDIR/LDLIBRARY,
-  overridden at run time by $FSR_FMU_LIBPYTHON), its version, its home (sys.base_prefix: the
-  standard library, unless $PYTHONHOME says otherwise) and the site-packages to put first on
-  sys.path when the binary starts the interpreter itself.
+  which records the GUID, the module and class of the slave, and the python executable of
+  this build: the second candidate (after $FSR_FMU_PYTHON, before python3 on PATH) of a host
+  without Python, which the binary asks for its libpython, home and site-packages;
+* the entries readable by every user (0644, the binary 0755), the Python sources with their
+  bytecode as a cache checked against them.
 
 Without a binary (no C compiler) the FMU keeps pythonfmu's (renamed modules all the same).
 """
@@ -28,11 +29,9 @@ import importlib.util
 import os
 import py_compile
 import re
-import shutil
-import subprocess
 import sys
-import sysconfig
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
@@ -49,23 +48,17 @@ class BinaryBuildError(RuntimeError):
 
 
 def compile_binary(source_dir: Path) -> bytes:
-    """The shared library compiled from source_dir/fsr_fmi2.c (bytes)."""
+    """The shared library compiled from source_dir/fsr_fmi2.c (bytes), or the one compiled before
+    from the same sources and headers by the same compiler (fsr.native.compile_shared's cache)."""
     import fmpy
+    from fsr.native import compile_shared
 
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not compiler:
-        raise BinaryBuildError("no C compiler (cc or gcc, or $CC)")
     headers = Path(fmpy.__file__).parent / "c-code"
     with tempfile.TemporaryDirectory(prefix="fsr_fmi2_") as folder:
-        target = Path(folder) / "fsr_fmi2.so"
-        command = [compiler, "-O2", "-Wall", "-fPIC", "-shared", "-fvisibility=hidden", "-Wl,-z,nodelete",
-                   "-I", str(headers), "-o", str(target), str(source_dir / SOURCE), "-ldl", "-lpthread", "-lm"]
-        try:
-            result = subprocess.run(command, capture_output=True, text=True, check=False)
-        except OSError as error:
-            raise BinaryBuildError(f"the C compiler {compiler} could not be run: {error}") from error
-        if result.returncode != 0:
-            raise BinaryBuildError(f"{' '.join(command)} failed: {' '.join(result.stderr.split())}")
+        target = compile_shared(source_dir / SOURCE, Path(folder) / "fsr_fmi2.so",
+                                ["-O2", "-Wall", "-fvisibility=hidden", "-Wl,-z,nodelete", "-I", str(headers)],
+                                BinaryBuildError, "the FMI binary", headers=sorted(headers.glob("fmi2*.h")),
+                                libraries=["-ldl", "-lpthread"])
         return target.read_bytes()
 
 
@@ -118,15 +111,25 @@ def install(fmu: Path, binary: bytes | None, source_dir: Path) -> None:
     partial = fmu.with_name(f".{fmu.name}.{os.getpid()}")
     with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
         for name, data in rewritten.items():
-            archive.writestr(name, data)
+            archive.writestr(entry(name), data)
     partial.replace(fmu)
 
 
+def entry(name: str) -> zipfile.ZipInfo:
+    """The archive entry of `name`: readable by every user who unpacks it (0644), the binaries
+    executable (0755); zipfile's own default, 0600, would keep them from other users."""
+    info = zipfile.ZipInfo(name, date_time=time.localtime()[:6])
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = (0o100755 if name.startswith("binaries/") else 0o100644) << 16
+    return info
+
+
 def bytecode(entries: dict[str, bytes]) -> dict[str, bytes]:
-    """The compiled form of every Python file of the FMU's resources, as entries of its
-    __pycache__ folders: checked by nothing but their presence (unchecked-hash pycs, valid
-    whatever the times of the unpacked files), so that a host's first import of the FMU does
-    not compile its sources again at every run (about 0.1 s for the robot's four FMUs)."""
+    """The compiled form of every Python file of the FMU's resources for the build's Python,
+    as entries of its __pycache__ folders: a cache, checked against the source's hash (valid
+    whatever the times of the unpacked files, ignored by other Python versions and when a
+    source was edited), so that a host's first import of the FMU does not compile its sources
+    again at every run (about 0.1 s for the robot's four FMUs)."""
     compiled = {}
     with tempfile.TemporaryDirectory(prefix="fsr-pyc-") as folder:
         root = Path(folder)
@@ -137,7 +140,7 @@ def bytecode(entries: dict[str, bytes]) -> dict[str, bytes]:
                 source.write_bytes(data)
                 target = Path(importlib.util.cache_from_source(str(source)))
                 py_compile.compile(str(source), cfile=str(target), doraise=True,
-                                   invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+                                   invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
                 compiled[target.relative_to(root).as_posix()] = target.read_bytes()
     return compiled
 
@@ -149,10 +152,7 @@ def configuration(description: ElementTree.Element, module: str, host: str) -> s
         "module": module,
         "class": description.get("modelName"),
         "host": host,
-        "libpython": str(Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")),
-        "python_version": f"{sys.version_info.major}.{sys.version_info.minor}",
-        "python_home": sys.base_prefix,
-        "site": sysconfig.get_paths()["purelib"],
+        "python": sys.executable,
     }
     return "".join(f"{key}={value}\n" for key, value in values.items())
 
