@@ -3,7 +3,7 @@
 Replays 300 samples (T = 1 ms) of the LQR on the plant from Eq. (67) and times each part of
 the numpy path of fsr.vibration (design model, discretisation, Riccati, gain, compensation and
 moments), the whole VibrationController.step on the numpy path and on the compiled kernel
-(fsr.lqr_native, when built), and the FMU's doStep through FMPy (none of which computes the
+(fsr.native.lqr, when built), and the FMU's doStep through FMPy (none of which computes the
 closed loop's spectral radius rho: timed apart, as the first read of it); then replays the
 first 0.5 s of the docking scenario (the robot manoeuvring: the design point moves every
 sample) through VibrationController.step on both paths. Prints microseconds per sample, median

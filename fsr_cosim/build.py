@@ -134,10 +134,10 @@ def run_in(package: Path, code: str, *arguments: str) -> tuple[str | None, str]:
 
 
 def build_lqr_in(package: Path, problem: str | None) -> str | None:
-    """The LQR's kernel and saved design model in the staged `package` (fsr.lqr_native.build_in,
+    """The LQR's kernel and saved design model in the staged `package` (fsr.native.lqr.build_in,
     from the package's own sources, in a child process); -> the warning of both kernels."""
     failure, warning = run_in(package, "import sys; from pathlib import Path; "
-                                       "from {package}.lqr_native import build_in; "
+                                       "from {package}.native.lqr import build_in; "
                                        "print(build_in(Path(sys.argv[1]), sys.argv[2] or None) or '', end='')",
                               str(package), problem or "")
     if failure:

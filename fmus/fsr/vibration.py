@@ -28,7 +28,7 @@ sample) scipy's solve_discrete_are is used (in a Python without scipy, a doublin
 algorithm in numpy) and its solution checked the same way. The
 spectral radius of the closed loop, a diagnostic, is computed only when it is asked for.
 
-When the compiled kernel (`fsr.lqr_native`) is built, VibrationController runs the whole
+When the compiled kernel (`fsr.native.lqr`) is built, VibrationController runs the whole
 sample in it: the same steps and acceptance test, with two differences of method that
 give the same answers to rounding (tests/lqr): the ZOH exponential is a Pade
 approximant with scaling and squaring of its own, and a warm-started Newton solution
@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import lqr_native
+from .native import lqr as lqr_native
 from .partition import Partition
 from .robot import N_RIGID, Robot, lapack
 from .vibration_model import DesignModel
@@ -451,7 +451,7 @@ class VibrationController:
     def __init__(self, robot: Robot, settings: LqrSettings, design: DesignModel | None = None,
                  native: bool = True, kernel_folder: Path = lqr_native.HERE):
         """native: run the samples in the compiled kernel when it is built in kernel_folder
-        (beside fsr.lqr_native by default, as `master build` stages it; False: numpy)."""
+        (beside fsr.native.lqr by default, as `master build` stages it; False: numpy)."""
         self.settings = settings
         self.design = design or DesignModel.cached(robot)
         self.collocation = Collocation(robot)
@@ -527,7 +527,7 @@ class VibrationController:
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         """Let `step_bound` read its samples from inputs (66,) [w1, w2, w1d, w2d, q, qd, qdd_r,
-        u_r, M2, M3] (fsr.lqr_native.INPUTS) and write [tau, Q_er, Q_ee] into outputs (30,):
+        u_r, M2, M3] (fsr.native.lqr.INPUTS) and write [tau, Q_er, Q_ee] into outputs (30,):
         for a host whose variables lie so (the LQR FMU), the kernel reads and writes them in
         place. Both float64, C-contiguous, alive while bound."""
         self._bound = lqr_native.Port(inputs, outputs)

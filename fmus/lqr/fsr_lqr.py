@@ -32,7 +32,7 @@ class Lqr(ArraySlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         # the inputs w1 .. M3 and the outputs tau, Q_er, Q_ee are declared in the order of
-        # fsr.lqr_native.INPUTS and OUTPUTS: the controller reads and writes them in place
+        # fsr.native.lqr.INPUTS and OUTPUTS: the controller reads and writes them in place
         self._inputs_vr = len(self.vars)
         self.w1 = self.real_vector("w1", 5, _IN, "sensor readings u_1(x_1j), j = 1..5 (m)")
         self.w2 = self.real_vector("w2", 5, _IN, "sensor readings u_2(x_2j), j = 1..5 (m)")

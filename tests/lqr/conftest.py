@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from fsr import lqr_native
+from fsr.native import lqr as lqr_native
 from fsr.robot import Robot
 from fsr.vibration_model import DesignModel
 

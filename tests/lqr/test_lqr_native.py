@@ -1,4 +1,4 @@
-"""The LQR's compiled kernel (fsr.lqr_native) against the numpy reference (fsr.vibration) and
+"""The LQR's compiled kernel (fsr.native.lqr) against the numpy reference (fsr.vibration) and
 scipy: the same ZOH pair, gains that solve Eq. (57) as scipy's do, the same moments and FMU
 outputs over the docking manoeuvre; a stale or missing library is not used, and a build
 without a C compiler says so in one line."""
@@ -12,7 +12,7 @@ import pytest
 import scipy.linalg
 from scipy.integrate import quad_vec
 
-from fsr import lqr_native
+from fsr.native import lqr as lqr_native
 from fsr import vibration as vib
 from fsr.partition import partition
 from fsr.robot import Robot, RobotParameters, paper_initial_state
@@ -326,3 +326,27 @@ def test_a_library_that_does_not_load_falls_back_to_numpy_with_one_warning(tmp_p
     with caplog.at_level("WARNING", logger=lqr_native.LOG.name):
         assert lqr_native.library(tmp_path) is None
     assert len(caplog.records) == 1 and "cannot be used" in caplog.records[0].getMessage()
+
+
+def test_a_library_whose_structures_are_laid_out_otherwise_is_refused(kernel, caplog):
+    """The loader both kernels share (fsr.native.open_checked) compares each structure's size
+    as the library reports it with its ctypes mirror: a mirror that lost a field is refused
+    with one warning naming the function and both sizes; the real mirrors are accepted."""
+    import ctypes
+
+    from fsr.native import KernelIdentity, open_checked
+
+    class Shorter(ctypes.Structure):
+        _fields_ = [(name, kind) for name, kind in lqr_native._State._fields_[:-1]]
+
+    path = kernel / lqr_native.LIBRARY
+    def identity(state):
+        return KernelIdentity("the LQR's compiled kernel", "the numpy controller", "fsr_lqr_digest",
+                              lqr_native.source_digest(), {"fsr_lqr_model_size": lqr_native._Model,
+                                                           "fsr_lqr_state_size": state})
+    assert open_checked(path, identity(lqr_native._State), lqr_native.LOG) is not None
+    with caplog.at_level("WARNING", logger=lqr_native.LOG.name):
+        assert open_checked(path, identity(Shorter), lqr_native.LOG) is None
+    message, = [record.getMessage() for record in caplog.records]
+    assert "lays out its structures otherwise than Python" in message
+    assert f"fsr_lqr_state_size() = {ctypes.sizeof(lqr_native._State)}, Shorter {ctypes.sizeof(Shorter)}" in message

@@ -27,6 +27,7 @@
 #define N_PARAMETERS 15
 #define N_STAGES 12      /* stages of the explicit scheme, fsr.runge_kutta.DP8 */
 
+#include "cholesky.h"
 #include "scalar_generated.h"
 
 typedef struct {
@@ -87,36 +88,13 @@ static void assemble(const fsr_model *m, const double *q, const double *qd, cons
 }
 
 /* Solve A x = b in place (b <- x) for the leading n x n block of the symmetric positive
- * definite A (row-major, leading dimension N_Q), by Cholesky; A is overwritten. */
+ * definite A (row-major, leading dimension N_Q; both triangles hold M), by Cholesky
+ * (cholesky.h); A is overwritten. */
 static int cholesky_solve(double *A, double *b, int n)
 {
-    for (int j = 0; j < n; ++j) {
-        double d = A[j * N_Q + j];
-        for (int k = 0; k < j; ++k)
-            d -= A[j * N_Q + k] * A[j * N_Q + k];
-        if (!(d > 0.0))
-            return FSR_NOT_DEFINITE;
-        d = sqrt(d);
-        A[j * N_Q + j] = d;
-        for (int i = j + 1; i < n; ++i) {
-            double s = A[i * N_Q + j];
-            for (int k = 0; k < j; ++k)
-                s -= A[i * N_Q + k] * A[j * N_Q + k];
-            A[i * N_Q + j] = s / d;
-        }
-    }
-    for (int i = 0; i < n; ++i) {          /* L y = b */
-        double s = b[i];
-        for (int k = 0; k < i; ++k)
-            s -= A[i * N_Q + k] * b[k];
-        b[i] = s / A[i * N_Q + i];
-    }
-    for (int i = n - 1; i >= 0; --i) {     /* L^T x = y */
-        double s = b[i];
-        for (int k = i + 1; k < n; ++k)
-            s -= A[k * N_Q + i] * b[k];
-        b[i] = s / A[i * N_Q + i];
-    }
+    if (!cholesky_factor(n, A, N_Q))
+        return FSR_NOT_DEFINITE;
+    cholesky_solve_factored(n, A, N_Q, b);
     return FSR_OK;
 }
 

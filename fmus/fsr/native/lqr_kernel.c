@@ -22,6 +22,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "cholesky.h"
+
 #define NR 6            /* rigid coordinates */
 #define NE 10           /* elastic coordinates */
 #define NX 20           /* LQR state [xi, xi'] */
@@ -84,6 +86,9 @@ typedef struct {
 } fsr_lqr_state;
 
 const char *fsr_lqr_digest(void) { return FSR_LQR_DIGEST; }
+/* the layouts the Python side mirrors (fsr.native.lqr._Model, _State), checked when it loads */
+int fsr_lqr_model_size(void) { return (int)sizeof(fsr_lqr_model); }
+int fsr_lqr_state_size(void) { return (int)sizeof(fsr_lqr_state); }
 
 /* ------------------------------------------------------------------------- dense algebra */
 /* The products, where nearly all the time goes: C = A B with B and C of a fixed row length
@@ -224,26 +229,8 @@ PRODUCT static int solve_gain(double *A, double *B) { return lu_solve(NE, A, NX,
 PRODUCT static int solve_state_space(double *A, double *B) { return lu_solve(NE, A, NA, B, NA); }
 
 /* 1 when the symmetric A (n x n; its upper triangle is read, A is overwritten) is positive
- * definite: Cholesky A = U^T U. */
-static int positive_definite(int n, double *A)
-{
-    for (int j = 0; j < n; ++j) {
-        double d = A[j * n + j];
-        for (int p = 0; p < j; ++p)
-            d -= A[p * n + j] * A[p * n + j];
-        if (!(d > 0.0))
-            return 0;
-        d = sqrt(d);
-        A[j * n + j] = d;
-        for (int k = j + 1; k < n; ++k) {
-            double s = A[j * n + k];
-            for (int p = 0; p < j; ++p)
-                s -= A[p * n + j] * A[p * n + k];
-            A[j * n + k] = s / d;
-        }
-    }
-    return 1;
-}
+ * definite: Cholesky A = U^T U (cholesky.h). */
+static int positive_definite(int n, double *A) { return cholesky_factor(n, A, n); }
 
 /* ------------------------------------------------------------------------- design model */
 /* The blocks at q_r, qd_r and the acceleration acc of K_M, K_M^e (fsr.vibration_model). */

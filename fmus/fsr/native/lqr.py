@@ -18,8 +18,11 @@ reference; tests/lqr check the kernel against it and against scipy.
 
 `build_lqr_kernel(folder)` compiles `libfsr_lqr.so` with the C compiler (`cc`, or $CC)
 into folder (default: fsr/native, so that every FMU carrying the `fsr` package carries
-it); the library reports the digest of the source it was built from, and `load` uses only
-a library built from the current `lqr_kernel.c`, else returns None (the numpy path runs).
+it); the library reports the digest of the sources it was built from (lqr_kernel.c and the
+cholesky.h it shares with the plant's kernel) and the sizes of its two structures, and `load`
+uses only a library built from the current sources whose layouts match `_Model` and `_State`
+(fsr.native.open_checked, the plant kernel's loader too), else returns None (the numpy path
+runs).
 """
 from __future__ import annotations
 
@@ -34,10 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .native import compile_shared
+from . import CHOLESKY, KernelIdentity, beside, compile_shared, open_checked
 
 LOG = logging.getLogger(__name__)
-HERE = Path(__file__).resolve().parent / "native"
+HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "lqr_kernel.c"
 LIBRARY = "libfsr_lqr.so"
 N_E, N_X, N_A = 10, 20, 30
@@ -64,16 +67,18 @@ class LqrKernelLimitError(ValueError):
 
 @functools.cache
 def source_digest(source: Path = SOURCE) -> str:
-    """The digest a library built from the kernel source (default: this package's) reports
-    (read once: see _open)."""
-    return hashlib.sha256(source.read_bytes()).hexdigest()
+    """The digest a library built from the kernel source (default: this package's) and this
+    package's cholesky.h reports (read once: see _open)."""
+    return hashlib.sha256(source.read_bytes() + (HERE / CHOLESKY).read_bytes()).hexdigest()
 
 
 def build_lqr_kernel(folder: Path = HERE, source: Path = SOURCE) -> Path:
-    """Compile source into folder/libfsr_lqr.so; LqrKernelBuildError if it cannot."""
+    """Compile source (with cholesky.h beside it) into folder/libfsr_lqr.so;
+    LqrKernelBuildError if it cannot."""
     folder.mkdir(parents=True, exist_ok=True)
+    header = beside(source, CHOLESKY)
     return compile_shared(source, folder / LIBRARY, ["-O3", f'-DFSR_LQR_DIGEST="{source_digest(source)}"'],
-                          LqrKernelBuildError, "the LQR's kernel")
+                          LqrKernelBuildError, "the LQR's kernel", headers=[header])
 
 
 def build_in(package: Path, problem: str | None) -> str | None:
@@ -107,22 +112,13 @@ _SAVE_DESIGN_MODEL = ("from {package}.robot import Robot; from {package}.vibrati
 
 @functools.cache
 def _open(path: Path) -> ctypes.CDLL | None:
-    """The library at path, verified, or None (with one logged warning saying why when there
-    is a file that cannot be used). Kept for the process: a host that runs the FMU again after
-    deleting the folder of its first run (the FMU's modules stay loaded) keeps the kernel."""
-    if not path.is_file():
-        return None
-    try:
-        library = ctypes.CDLL(str(path))
-        library.fsr_lqr_digest.restype = ctypes.c_char_p
-        digest = library.fsr_lqr_digest().decode()
-    except (OSError, AttributeError, UnicodeDecodeError) as error:  # not loadable, or not this kernel
-        LOG.warning("the LQR's compiled kernel %s cannot be used (%s): the numpy controller is used "
-                    "instead (run `master build`)", path, error)
-        return None
-    if digest != source_digest():
-        LOG.warning("the LQR's compiled kernel %s was built from another source: the numpy controller "
-                    "is used instead (run `master build`)", path)
+    """The library at path, verified (fsr.native.open_checked). Kept for the process: a host
+    that runs the FMU again after deleting the folder of its first run (the FMU's modules stay
+    loaded) keeps the kernel."""
+    identity = KernelIdentity("the LQR's compiled kernel", "the numpy controller", "fsr_lqr_digest",
+                              source_digest(), {"fsr_lqr_model_size": _Model, "fsr_lqr_state_size": _State})
+    library = open_checked(path, identity, LOG)
+    if library is None:
         return None
     pointer, double = ctypes.c_void_p, ctypes.c_double
     library.fsr_lqr_step.argtypes = [pointer] * 3 + [double, double, ctypes.c_int, pointer]
