@@ -271,25 +271,41 @@ CASES = {
                     r"bad\.ssp!SystemStructure\.ssd: cannot be unpacked \(Bad CRC-32", ARCHIVE),
     "corrupt FMU": Case(_folder_with_broken_fmu, [], r"resources/MtGain\.fmu: not a readable zip archive",
                         "resources/MtGain.fmu"),
-    # ------------------------------------------------------------------ encodings
+    # ------------------------------------------------------------------ encodings (the read ones: ACCEPTED)
     "unknown encoding declared": Case(_ssd_case(lambda ssd: ssd.replace('"UTF-8"', '"NaNUTF-8"', 1)), [],
-                                      r"SystemStructure\.ssd:1: declares encoding 'NaNUTF-8': only UTF-8 is read",
-                                      SSD),
+                                      r"SystemStructure\.ssd:1: declares encoding 'NaNUTF-8', which is not a known "
+                                      r"text encoding", SSD),
+    "a codec that is not a text encoding declared": Case(
+        _ssd_case(lambda ssd: ssd.replace('"UTF-8"', '"rot13"', 1)), [],
+        r"SystemStructure\.ssd:1: declares encoding 'rot13', which is not a known text encoding", SSD),
+    "not an encoding name declared": Case(_ssd_case(lambda ssd: ssd.replace('"UTF-8"', '"utf-8 "', 1)), [],
+                                          r"SystemStructure\.ssd:1: declares encoding 'utf-8 ', which is not", SSD),
     "UTF-16 declared over UTF-8 bytes": Case(_ssd_case(lambda ssd: ssd.replace('"UTF-8"', '"UTF-16"', 1)), [],
-                                             r"SystemStructure\.ssd:1: declares encoding 'UTF-16'", SSD),
-    "UTF-16 with byte-order mark": Case(
-        _ssd_bytes_case(lambda ssd: ssd.decode().replace('"UTF-8"', '"UTF-16"', 1).encode("utf-16")), [],
-        r"SystemStructure\.ssd:1: UTF-16 byte-order mark: only UTF-8 is read", SSD),
-    "UTF-32 byte-order mark": Case(_ssd_bytes_case(lambda ssd: ssd.decode().encode("utf-32")), [],
-                                   r"SystemStructure\.ssd:1: UTF-32 byte-order mark", SSD),
+                                             r"SystemStructure\.ssd:1: declares encoding 'UTF-16', in which its own "
+                                             r"declaration does not read", SSD),
+    "EBCDIC declared over ASCII bytes": Case(_ssd_case(lambda ssd: ssd.replace('"UTF-8"', '"cp037"', 1)), [],
+                                             r"SystemStructure\.ssd:1: declares encoding 'cp037', in which", SSD),
+    "UTF-8 declared after a UTF-16 byte-order mark": Case(
+        _ssd_bytes_case(lambda ssd: ssd.decode().encode("utf-16")), [],
+        r"SystemStructure\.ssd:1: declares encoding 'UTF-8' but begins with the byte-order mark of UTF-16-LE", SSD),
+    "UTF-16 declared after a UTF-8 byte-order mark": Case(
+        _ssd_bytes_case(lambda ssd: codecs.BOM_UTF8 + ssd.replace(b'"UTF-8"', b'"UTF-16"', 1)), [],
+        r"SystemStructure\.ssd:1: declares encoding 'UTF-16' but begins with the byte-order mark of UTF-8", SSD),
     "UTF-16 without byte-order mark (fuzz)": Case(
         _ssd_bytes_case(lambda ssd: ssd.decode().replace('"UTF-8"', '"EBCDIC-US"', 1).encode("utf-16-le")), [],
-        r"SystemStructure\.ssd:1: NUL byte at offset 1: not UTF-8 XML", SSD),
+        r"SystemStructure\.ssd:1: NUL byte at offset 1: not XML in a single-byte encoding", SSD),
     "Latin-1 bytes": Case(_ssd_bytes_case(lambda ssd: ssd.replace(b'name="test"', b'name="t\xe9st"')), [],
                           r"SystemStructure\.ssd:2: not UTF-8 \(byte 0xe9 at offset \d+\)", SSD),
     "Latin-1 bytes in an ssv file": Case(_ssv_case(SSV_HEADER.encode() + b"\n<!-- \xff -->"
                                                     b"</ssv:ParameterSet>"), [],
                                          r"gain\.ssv:2: not UTF-8 \(byte 0xff", "gain.ssv"),
+    "bytes invalid in the declared encoding": Case(
+        _ssd_bytes_case(lambda ssd: ssd.replace(b'"UTF-8"', b'"US-ASCII"', 1).replace(b'name="test"', b'name="t\xe9st"')),
+        [], r"SystemStructure\.ssd:2: not ASCII \(byte 0xe9 at offset \d+\)", SSD),
+    "an unpaired surrogate in UTF-16": Case(
+        _ssd_bytes_case(lambda ssd: ssd.replace(b'"UTF-8"', b'"UTF-16"', 1).decode().replace(
+            'name="test"', 'name="t\ud800st"').encode("utf-16", "surrogatepass")), [],
+        r"SystemStructure\.ssd:2: not UTF-16-LE \(byte 0x00 at offset \d+\)", SSD),
     # ------------------------------------------------------------------ XML
     "billion laughs": Case(_ssd_case(lambda ssd: BILLION_LAUGHS), [], r"refused: (DTD|Entities)Forbidden", SSD),
     "external entity": Case(_ssd_case(lambda ssd: EXTERNAL_ENTITY), [],
@@ -385,7 +401,7 @@ CASES = {
     # ------------------------------------------------------------------ the FMUs' model descriptions
     "model description with an unknown encoding": Case(
         _model_description(lambda text: text.replace('encoding="UTF-8"', 'encoding="NaNUTF-8"', 1)), [],
-        r"resources/MtGain\.fmu!modelDescription\.xml:1: declares encoding 'NaNUTF-8'", MODEL),
+        r"resources/MtGain\.fmu!modelDescription\.xml:1: declares encoding 'NaNUTF-8', which is not", MODEL),
     "model description of FMI 4.0": Case(
         _model_description(lambda text: text.replace('fmiVersion="2.0"', 'fmiVersion="4.0"', 1)), [],
         r"resources/MtGain\.fmu!modelDescription\.xml:2: <fmiModelDescription fmiVersion='4\.0'>: not an FMI "
@@ -479,6 +495,16 @@ def test_unpacking_refuses_entries_beyond_the_limits(tmp_path):
 
 ACCEPTED = {
     "UTF-8 byte-order mark": lambda ssd: codecs.BOM_UTF8.decode() + ssd,
+    "UTF-8 byte-order mark and declaration": lambda ssd: codecs.BOM_UTF8 + ssd.encode(),
+    "ISO-8859-1 with a non-ASCII name": lambda ssd: ssd.replace('"UTF-8"', '"ISO-8859-1"', 1).replace(
+        'name="test"', 'name="t\u00e9st \u00b5s"').encode("latin-1"),
+    "windows-1252 with a euro sign": lambda ssd: ssd.replace('"UTF-8"', '"windows-1252"', 1).replace(
+        'name="test"', 'name="\u20ac"').encode("cp1252"),
+    "UTF-16 with its byte-order mark": lambda ssd: ssd.replace('"UTF-8"', '"UTF-16"', 1).encode("utf-16"),
+    "UTF-16 big-endian with its byte-order mark": lambda ssd: codecs.BOM_UTF16_BE + ssd.replace(
+        '"UTF-8"', '"UTF-16"', 1).encode("utf-16-be"),
+    "UTF-16 byte-order mark without a declaration": lambda ssd: ssd.removeprefix(DECLARATION).encode("utf-16"),
+    "UTF-32 with its byte-order mark": lambda ssd: ssd.replace('"UTF-8"', '"UTF-32"', 1).encode("utf-32"),
     "no XML declaration": lambda ssd: ssd.removeprefix(DECLARATION),
     "declared utf-8 in lower case": lambda ssd: ssd.replace('"UTF-8"', '"utf-8"', 1),
     "processing instructions and comments everywhere": lambda ssd: re.sub(
@@ -493,11 +519,28 @@ def test_what_xml_allows_around_the_elements_is_read(case, kit, fmu_dir, tmp_pat
     """Byte-order mark, declarations, comments, processing instructions (lxml's QName raises
     ValueError on one: the reader's tree holds elements only), whitespace CDATA: the same
     scenario, valid."""
-    scenario = _ssd_case(ACCEPTED[case], _chain_with_k)(kit, tmp_path, fmu_dir)
+    scenario = _chain_with_k(kit).write(tmp_path / "s", fmu_dir)
+    ssd = ACCEPTED[case](_chain_with_k(kit).ssd())
+    (scenario / "SystemStructure.ssd").write_bytes(ssd if isinstance(ssd, bytes) else ssd.encode())
     done = subprocess.run([sys.executable, "-m", "master", "validate", str(scenario)], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "valid; 2 components, 1 connections" in done.stdout
+
+
+@pytest.mark.parametrize("encoding, mark, declared", [
+    ("latin-1", b"", "ISO-8859-1"), ("cp1252", b"", "windows-1252"), ("utf-8", b"", "UTF-8"),
+    ("utf-8", codecs.BOM_UTF8, "UTF-8"), ("utf-16-le", codecs.BOM_UTF16_LE, "UTF-16"),
+    ("utf-16-be", codecs.BOM_UTF16_BE, "UTF-16"), ("utf-32-le", codecs.BOM_UTF32_LE, "UTF-32"),
+    ("utf-16-le", codecs.BOM_UTF16_LE, "UTF-16LE"), ("utf-8", b"", "utf_8_sig")])
+def test_a_known_encoding_is_read_as_it_declares(encoding, mark, declared, tmp_path):
+    """The text of the attributes and the line numbers are the document's, whatever its
+    encoding (Latin-1 and windows-1252 from their declaration, UTF-16/32 from the mark)."""
+    from master.xmlio import read_xml
+    text = (f'<?xml version="1.0" encoding="{declared}"?>\n<a>\n  <b d="Verst\u00e4rkung \u00b5s"/>\n</a>\n')
+    path = _write(tmp_path / "d.xml", mark + text.encode(encoding))
+    root = read_xml(path, "d.xml")
+    assert root[0].get("d") == "Verst\u00e4rkung \u00b5s" and root[0].sourceline == 3
 
 
 @pytest.mark.parametrize("packed", [False, True])
