@@ -2,14 +2,17 @@
 
 Rejected: entries with absolute paths, drive letters, backslashes or ``..`` components,
 symbolic links, encrypted entries, compression methods other than stored and deflated, more
-entries or more bytes than the limits, entries whose compression ratio marks a zip bomb, and
-entries that inflate beyond their declared size or whose data is damaged. Nothing is written
+entries or more bytes than the limits, entries whose compression ratio marks a zip bomb, an
+entry repeated with other contents, and entries that inflate beyond their declared size or
+whose data is damaged. An entry repeated with identical bytes (a build script that added a
+folder twice) is read once, with one warning on the ``master.input`` logger. Nothing is written
 outside `destination`. `unpack_archive` writes every entry; `CheckedArchive` makes the same
 checks of every entry and then writes only the entries asked for (a scenario's: the chosen SSD
 and the files it references).
 """
 from __future__ import annotations
 
+import logging
 import stat
 import zipfile
 import zlib
@@ -35,6 +38,7 @@ class ArchiveLimits:
 
 
 DEFAULT_LIMITS = ArchiveLimits()
+INPUT_LOGGER = logging.getLogger("master.input")  # what the master reads past; the CLI shows it
 
 
 def unpack_archive(archive: Path, destination: Path, limits: ArchiveLimits = DEFAULT_LIMITS,
@@ -72,11 +76,26 @@ class CheckedArchive:
                 raise SspError(problems)
             for entry in entries:
                 _check_header(self._zipped, entry, self.shown)
+            self._entries = self._first_of_each(entries)
         except BaseException:
             self._zipped.close()
             raise
-        self._entries = {PurePosixPath(entry.filename).as_posix(): entry
-                         for entry in entries if not entry.is_dir()}
+
+    def _first_of_each(self, entries: list[zipfile.ZipInfo]) -> dict[str, zipfile.ZipInfo]:
+        """{normalized name: its first entry} of the file entries; SspError for a repeated entry
+        whose bytes differ from the first's, one warning for each repeated identically."""
+        first: dict[str, zipfile.ZipInfo] = {}
+        for entry in entries:
+            name = PurePosixPath(entry.filename).as_posix()
+            earlier = first.setdefault(name, entry)
+            if earlier is entry or entry.is_dir():
+                continue
+            with _intact(f"{self.shown}!{entry.filename}"):
+                if not _same_bytes(self._zipped, earlier, entry):
+                    raise SspError([Problem(f"{self.shown}!{entry.filename}", _REPEATED_OTHERWISE)])
+            INPUT_LOGGER.warning("%s!%s: the entry appears again with identical bytes: read once",
+                                 self.shown, entry.filename)
+        return {name: entry for name, entry in first.items() if not entry.is_dir()}
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -133,16 +152,28 @@ def archive_problems(name: str, entries: list[zipfile.ZipInfo], limits: ArchiveL
                 for entry in entries for reason in _entry_problems(entry, limits)]
     if len(entries) > limits.max_entries:
         problems.append(Problem(name, f"{len(entries)} entries, more than {limits.max_entries}"))
-    seen: set[tuple[str, ...]] = set()
-    for entry in entries:
-        key = PurePosixPath(entry.filename).parts
-        if key in seen:
-            problems.append(Problem(f"{name}!{entry.filename}", "entry appears twice"))
-        seen.add(key)
+    first: dict[tuple[str, ...], zipfile.ZipInfo] = {}
+    for entry in entries:  # a repetition that may be identical is compared byte by byte later
+        earlier = first.setdefault(PurePosixPath(entry.filename).parts, entry)
+        if earlier is not entry and (earlier.is_dir(), earlier.file_size, earlier.CRC) != (
+                entry.is_dir(), entry.file_size, entry.CRC):
+            problems.append(Problem(f"{name}!{entry.filename}", _REPEATED_OTHERWISE))
     total = sum(entry.file_size for entry in entries)
     if total > limits.max_total_bytes:
         problems.append(Problem(name, f"unpacks to {total} bytes, more than {limits.max_total_bytes}"))
     return problems
+
+
+_REPEATED_OTHERWISE = "entry appears twice, with different contents"
+
+
+def _same_bytes(zipped: zipfile.ZipFile, one: zipfile.ZipInfo, other: zipfile.ZipInfo) -> bool:
+    """Whether two entries (of the same declared size) hold the same bytes, read in chunks."""
+    with zipped.open(one) as first, zipped.open(other) as second:
+        while chunk := first.read(CHUNK_BYTES):
+            if chunk != second.read(len(chunk)):
+                return False
+    return True
 
 
 def _entry_problems(entry: zipfile.ZipInfo, limits: ArchiveLimits) -> list[str]:
@@ -173,16 +204,22 @@ def _extract_entry(zipped: zipfile.ZipFile, entry: zipfile.ZipInfo, destination:
     written = 0
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        with zipped.open(entry) as source, open(target, "xb") as sink:
+        with _intact(location), zipped.open(entry) as source, open(target, "xb") as sink:
             while chunk := source.read(CHUNK_BYTES):
                 written += len(chunk)
                 if written > entry.file_size:
                     raise SspError([Problem(location, "inflates beyond its declared size")])
                 sink.write(chunk)
-    except (zipfile.BadZipFile, EOFError, zlib.error, UnicodeDecodeError) as error:  # bad CRC or
-        # header, truncated or corrupt deflate data, a local name flagged UTF-8 that is not:
-        # what zipfile and zlib raise for damaged entries
-        raise SspError([Problem(location, f"cannot be unpacked ({error})")]) from error
     except OSError as error:
         raise SspError([Problem(location, f"cannot be unpacked ({error.strerror or error})")]) from error
     return target
+
+
+@contextmanager
+def _intact(location: str):
+    """What zipfile and zlib raise for a damaged entry (bad CRC or header, truncated or corrupt
+    deflate data, a local name flagged UTF-8 that is not) as one SspError at `location`."""
+    try:
+        yield
+    except (zipfile.BadZipFile, EOFError, zlib.error, UnicodeDecodeError) as error:
+        raise SspError([Problem(location, f"cannot be unpacked ({error})")]) from error

@@ -47,8 +47,24 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
+class _Warnings(logging.Handler):
+    """The warnings of the ``master.input`` logger (what the reader read past, such as an
+    archive entry repeated with identical bytes), one line each on the current stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(f"master: warning: {printable(record.getMessage())}", file=sys.stderr)
+
+
+def _show_input_warnings() -> None:
+    logger = logging.getLogger("master.input")
+    if not any(isinstance(handler, _Warnings) for handler in logger.handlers):
+        logger.addHandler(_Warnings(logging.WARNING))
+        logger.propagate = False
+
+
 def _command(argv: list[str] | None) -> int:
     debug = "--debug" in (sys.argv[1:] if argv is None else argv)
+    _show_input_warnings()
     try:
         from .extensions import entered, installed
         extensions = installed()

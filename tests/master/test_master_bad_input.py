@@ -8,12 +8,14 @@ otherwise end."""
 from __future__ import annotations
 
 import codecs
+import hashlib
 import os
 import re
 import subprocess
 import sys
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import NamedTuple
 
@@ -223,6 +225,31 @@ def _fmu_case(edit):
     return build
 
 
+def _fmu_appended(name: str, data_of):
+    """The chain with MtGain.fmu holding one more entry `name`, its bytes data_of(entries)."""
+    def build(kit, tmp_path, fmu_dir):
+        folder = _chain(kit).write(tmp_path / "s", fmu_dir)
+        fmu = folder / "resources" / "MtGain.fmu"
+        with zipfile.ZipFile(fmu) as zipped:
+            data = data_of({info.filename: zipped.read(info) for info in zipped.infolist()})
+        with zipfile.ZipFile(fmu, "a", zipfile.ZIP_DEFLATED) as zipped:
+            zipped.writestr(name, data)
+        return folder
+    return build
+
+
+def crc_collision() -> tuple[bytes, bytes]:
+    """Two different 8-byte strings with the same CRC-32: the first pair among the SHA-256
+    prefixes of 0, 1, 2 ... (a birthday search; about 2**16 of them)."""
+    seen: dict[int, bytes] = {}
+    for i in range(1 << 20):
+        text = hashlib.sha256(b"%d" % i).digest()[:8]
+        other = seen.setdefault(zlib.crc32(text), text)
+        if other != text:
+            return other, text
+    raise AssertionError("no collision below 2**20")
+
+
 def _model_description(edit):
     """An _fmu_case editing the text of modelDescription.xml."""
     def entries(found):
@@ -269,6 +296,13 @@ CASES = {
                                         r"while decompressing data: invalid block type\)", ARCHIVE),
     "bad CRC": Case(_damaged_archive(_flipped_byte, zipfile.ZIP_STORED), [],
                     r"bad\.ssp!SystemStructure\.ssd: cannot be unpacked \(Bad CRC-32", ARCHIVE),
+    "entry repeated with other bytes": Case(
+        _fmu_appended("modelDescription.xml", lambda entries: entries["modelDescription.xml"] + b" "), [],
+        r"resources/MtGain\.fmu!modelDescription\.xml: entry appears twice, with different contents",
+        "resources/MtGain.fmu"),
+    "entry repeated with other bytes of the same CRC": Case(
+        _archive_case(("notes.txt", crc_collision()[0]), ("notes.txt", crc_collision()[1])), [],
+        r"bad\.ssp!notes\.txt: entry appears twice, with different contents", ARCHIVE),
     "corrupt FMU": Case(_folder_with_broken_fmu, [], r"resources/MtGain\.fmu: not a readable zip archive",
                         "resources/MtGain.fmu"),
     # ------------------------------------------------------------------ encodings (the read ones: ACCEPTED)
@@ -541,6 +575,33 @@ def test_a_known_encoding_is_read_as_it_declares(encoding, mark, declared, tmp_p
     path = _write(tmp_path / "d.xml", mark + text.encode(encoding))
     root = read_xml(path, "d.xml")
     assert root[0].get("d") == "Verst\u00e4rkung \u00b5s" and root[0].sourceline == 3
+
+
+@pytest.mark.filterwarnings("ignore:Duplicate name")
+@pytest.mark.parametrize("where", ["fmu", "ssp"])
+def test_an_entry_repeated_with_identical_bytes_is_read_once_with_one_warning(where, kit, fmu_dir, tmp_path):
+    """A build script that adds a folder twice: the FMU (or the scenario archive) holds the
+    same entry twice, byte for byte. Read once; validate and run say so on one stderr line and
+    the run's results are the scenario's."""
+    if where == "fmu":
+        scenario = _fmu_appended("modelDescription.xml", lambda entries: entries["modelDescription.xml"])(
+            kit, tmp_path, fmu_dir)
+        repeated = "resources/MtGain.fmu!modelDescription.xml"
+    else:
+        scenario = kit.zip_folder(_chain_with_k(kit).write(tmp_path / "s", fmu_dir), tmp_path / "twice.ssp")
+        with zipfile.ZipFile(scenario, "a") as zipped:
+            zipped.writestr("SystemStructure.ssd", zipped.read("SystemStructure.ssd"))
+        repeated = "twice.ssp!SystemStructure.ssd"
+    warning = f"master: warning: {repeated}: the entry appears again with identical bytes: read once\n"
+    for command in ("validate", "run"):
+        process = _master(command, scenario, [], tmp_path)
+        out, error = process.communicate(timeout=120)
+        assert process.returncode == 0, (command, out, error)
+        assert error == warning, (command, error)
+    header, rows = kit.read_results(tmp_path / "out" / "results.csv")
+    # the gain steps first, on the clock's time at t_k (a state output)
+    assert len(rows) == 11
+    assert kit.column(header, rows, "gain.u")[1:] == pytest.approx([row[0] for row in rows[:-1]], rel=1e-15)
 
 
 @pytest.mark.parametrize("packed", [False, True])

@@ -115,7 +115,7 @@ def _bzip2_entry():
     (_symlink_entry(), "twin.ssp!docs/link.txt: symbolic link"),
     (_bzip2_entry(), "twin.ssp!docs/notes.txt: compression method 12 is not supported"),
     (("docs/bomb.bin", b"\0" * (20 << 20)), "twin.ssp!docs/bomb.bin: inflates"),
-    ((README, "again"), f"twin.ssp!{README}: entry appears twice"),
+    ((README, "again"), f"twin.ssp!{README}: entry appears twice, with different contents"),
 ], ids=["dot-dot", "absolute", "symlink", "bzip2", "zip bomb", "duplicate"])
 def test_an_unsafe_unreferenced_entry_refuses_the_whole_archive(entry, message, twin, kit, tmp_path):
     archive = kit.zip_folder(twin, tmp_path / "twin.ssp")
