@@ -20,6 +20,19 @@ Value references, as the tests and other code use them:
     Py3Integrator   time 0, u 1 (input), x 2 (output), k 3, x0 4, steps 5 (Int32 output)
     F3Array         time 0, u 1 (input), v 2 (output, Dimension start="3")
     F3Clock         time 0, u 1 (input), y 2 (output), tick 3 (input Clock, triggered)
+    Fmi1Stair, C2Stair, F3Stair (stair_model.h, the FMUs that end the run; every scalar type)
+                    height 0, stop_at 1 (Real parameters), terminates 2 (Boolean parameter),
+                    r_in 3 (Real), n_in 4 (Integer; FMI 3.0 Int32), b_in 5 (Boolean), e_in 6
+                    (Enumeration) inputs; outputs clock 7 (Real), count 8 (Integer), level 9
+                    (Real), odd 10 (Boolean), mode 11 (Enumeration), echo 12 (Real; depends on
+                    the inputs), twice 13 (Integer; on n_in); F3Stair also c8 14 (Int8), u8 15,
+                    c16 16, u16 17, u32 18, c64 19, u64 20 (UInt64), half 21 (Float32)
+    C2StairLatin1, C2StairUtf16  C2Stair with its model description in ISO-8859-1 (non-ASCII
+                    descriptions) and in UTF-16 with its byte-order mark
+
+The Stair FMUs implement only the calls a co-simulation master makes; every other function FMPy
+binds is a stub returning an error status, generated from the names FMPy's slave classes load
+(the library must export them all).
 """
 from __future__ import annotations
 
@@ -201,6 +214,146 @@ F3_FMUS = {
 
 PY3_SCRIPTS = {"Py3Gain": "py3_gain.py", "Py3Integrator": "py3_integrator.py"}
 
+# ---- the Stair FMUs (all three versions; stair_model.h) ---------------------------------------
+
+STAIR_DESCRIPTION = "counts its steps (\u00b5s to s), ends the run at stop_at \u2265 t; the \u00c4nderung is held"
+LATIN1_DESCRIPTION = "z\u00e4hlt Schritte, endet bei stop_at (\u00b5s, \u00b0C, \u00a7 3)"
+# (name, causality, FMI 1.0/2.0 type, FMI 3.0 type, start, output dependencies as value references)
+STAIR_VARIABLES = (
+    ("height", "parameter", "Real", "Float64", "1", None), ("stop_at", "parameter", "Real", "Float64", "1e300", None),
+    ("terminates", "parameter", "Boolean", "Boolean", "true", None),
+    ("r_in", "input", "Real", "Float64", "0", None), ("n_in", "input", "Integer", "Int32", "0", None),
+    ("b_in", "input", "Boolean", "Boolean", "false", None), ("e_in", "input", "Enumeration", "Enumeration", "1", None),
+    ("clock", "output", "Real", "Float64", None, ()), ("count", "output", "Integer", "Int32", None, ()),
+    ("level", "output", "Real", "Float64", None, ()), ("odd", "output", "Boolean", "Boolean", None, ()),
+    ("mode", "output", "Enumeration", "Enumeration", None, ()),
+    ("echo", "output", "Real", "Float64", None, (3, 4, 5, 6)), ("twice", "output", "Integer", "Int32", None, (4,)))
+F3_STAIR_WIDTHS = (("c8", "Int8"), ("u8", "UInt8"), ("c16", "Int16"), ("u16", "UInt16"), ("u32", "UInt32"),
+                   ("c64", "Int64"), ("u64", "UInt64"), ("half", "Float32"))
+MODE_ITEMS = ("one", "two", "three")
+
+
+def _declared(kind: str) -> str:
+    return ' declaredType="Mode"' if kind == "Enumeration" else ""
+
+
+def stair_fmi1(name: str) -> str:
+    """The FMI 1.0 model description of a Stair FMU: outputs without feedthrough declare an
+    empty DirectDependency (without one FMI 1.0 means every input)."""
+    lines = []
+    for vr, (variable, causality, kind, _, start, dependencies) in enumerate(STAIR_VARIABLES):
+        attributes = ('variability="parameter" causality="internal"' if causality == "parameter" else
+                      f'causality="{causality}"' + (' variability="discrete"' if kind != "Real" or variable != "clock"
+                                                    and causality == "output" else ""))
+        value = f'<{kind}{_declared(kind)}{f" start={chr(34)}{start}{chr(34)}" if start else ""}/>'
+        direct = "" if dependencies is None else "<DirectDependency>" + "".join(
+            f"<Name>{STAIR_VARIABLES[d][0]}</Name>" for d in dependencies) + "</DirectDependency>"
+        lines.append(f'    <ScalarVariable name="{variable}" valueReference="{vr}" {attributes}>{value}{direct}'
+                     "</ScalarVariable>")
+    items = "".join(f'<Item name="{item}"/>' for item in MODE_ITEMS)
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="1.0" modelName="{name}" modelIdentifier="{name}" guid="{{guid}}"
+  description="{STAIR_DESCRIPTION}" generationTool="{GENERATION_TOOL}" numberOfContinuousStates="0" numberOfEventIndicators="0">
+  <TypeDefinitions><Type name="Mode"><EnumerationType>{items}</EnumerationType></Type></TypeDefinitions>
+  <DefaultExperiment startTime="0" stopTime="1"/>
+  <ModelVariables>
+{chr(10).join(lines)}
+  </ModelVariables>
+  <Implementation><CoSimulation_StandAlone><Capabilities canHandleVariableCommunicationStepSize="true"/></CoSimulation_StandAlone></Implementation>
+</fmiModelDescription>
+"""
+
+
+def stair_fmi2(name: str, encoding: str = "UTF-8", description: str = STAIR_DESCRIPTION) -> str:
+    """The FMI 2.0 model description of a Stair FMU, its declaration naming `encoding`."""
+    lines, outputs = [], []
+    for vr, (variable, causality, kind, _, start, dependencies) in enumerate(STAIR_VARIABLES):
+        attributes = {"parameter": 'causality="parameter" variability="fixed" initial="exact"',
+                      "input": 'causality="input"' + ("" if kind == "Real" else ' variability="discrete"'),
+                      "output": 'causality="output"' + ("" if variable == "clock" else ' variability="discrete"')}[causality]
+        value = f'<{kind}{_declared(kind)}{f" start={chr(34)}{start}{chr(34)}" if start else ""}/>'
+        lines.append(f'    <ScalarVariable name="{variable}" valueReference="{vr}" description="{description}" '
+                     f"{attributes}>{value}</ScalarVariable>")
+        if dependencies is not None:
+            outputs.append((vr + 1, " ".join(str(d + 1) for d in dependencies)))
+    items = "".join(f'<Item name="{item}" value="{n}"/>' for n, item in enumerate(MODE_ITEMS, start=1))
+    return f"""<?xml version="1.0" encoding="{encoding}"?>
+<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{{guid}}" description="{description}"
+  generationTool="{GENERATION_TOOL}" variableNamingConvention="flat" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="{name}" canHandleVariableCommunicationStepSize="true"/>
+  <TypeDefinitions><SimpleType name="Mode"><Enumeration>{items}</Enumeration></SimpleType></TypeDefinitions>
+  <DefaultExperiment startTime="0" stopTime="1"/>
+  <ModelVariables>
+{chr(10).join(lines)}
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs>
+{chr(10).join(unknown(index, dependencies) for index, dependencies in outputs)}
+    </Outputs>
+    <InitialUnknowns>
+{chr(10).join(unknown(index, None) for index, _ in outputs)}
+    </InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def stair_fmi3(name: str) -> str:
+    """The FMI 3.0 model description of F3Stair (time as value reference 99)."""
+    variables = [(v, c, kind3, start, deps) for v, c, _, kind3, start, deps in STAIR_VARIABLES] + [
+        (v, "output", kind, None, ()) for v, kind in F3_STAIR_WIDTHS]
+    lines, outputs = [], []
+    for vr, (variable, causality, kind, start, dependencies) in enumerate(variables):
+        attributes = f'causality="{causality}"' + (' variability="fixed"' if causality == "parameter" else "")
+        if causality == "output" and kind in ("Float64", "Float32") and variable != "clock":
+            attributes += ' variability="discrete"'
+        start_attribute = f' start="{start}"' if start else ""
+        lines.append(f'    <{kind} name="{variable}" valueReference="{vr}"{_declared(kind)} {attributes}{start_attribute}/>')
+        if dependencies is not None:
+            outputs.append(f'    <Output valueReference="{vr}" dependencies="{" ".join(map(str, dependencies))}"/>')
+    items = "".join(f'<Item name="{item}" value="{n}"/>' for n, item in enumerate(MODE_ITEMS, start=1))
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="{name}" instantiationToken="{{guid}}"
+  description="{STAIR_DESCRIPTION}" generationTool="{GENERATION_TOOL}" variableNamingConvention="flat">
+  <CoSimulation modelIdentifier="{name}" canHandleVariableCommunicationStepSize="true"/>
+  <TypeDefinitions><EnumerationType name="Mode">{items}</EnumerationType></TypeDefinitions>
+  <DefaultExperiment startTime="0" stopTime="1"/>
+  <ModelVariables>
+    <Float64 name="time" valueReference="99" causality="independent" variability="continuous"/>
+{chr(10).join(lines)}
+  </ModelVariables>
+  <ModelStructure>
+{chr(10).join(outputs)}
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+# name -> (FMI version, C source, model description template, the encoding it is written in)
+STAIR_FMUS = {
+    "Fmi1Stair": ("1.0", "fmi1_stair.c", stair_fmi1("Fmi1Stair"), "utf-8"),
+    "C2Stair": ("2.0", "c2_stair.c", stair_fmi2("C2Stair"), "utf-8"),
+    "F3Stair": ("3.0", "f3_stair.c", stair_fmi3("F3Stair"), "utf-8"),
+    "C2StairLatin1": ("2.0", "c2_stair.c", stair_fmi2("C2StairLatin1", "ISO-8859-1", LATIN1_DESCRIPTION), "latin-1"),
+    "C2StairUtf16": ("2.0", "c2_stair.c", stair_fmi2("C2StairUtf16", "UTF-16"), "utf-16"),
+}
+FMPY_SLAVES = {"1.0": ("FMU1Slave", "fmi1"), "2.0": ("FMU2Slave", "fmi2"), "3.0": ("FMU3Slave", "fmi3")}
+
+
+def stub_source(library: Path, version: str, model_identifier: str) -> str:
+    """C stubs (returning 3, the error status) of every function FMPy's slave class of
+    `version` loads that `library` does not export (nm -D)."""
+    import inspect
+    import fmpy.fmi1, fmpy.fmi2, fmpy.fmi3
+    class_name, prefix = FMPY_SLAVES[version]
+    module = {"1.0": fmpy.fmi1, "2.0": fmpy.fmi2, "3.0": fmpy.fmi3}[version]
+    wanted = [name if version != "1.0" else f"{model_identifier}_fmi{name[4:]}"
+              for name, _ in inspect.getmembers(getattr(module, class_name)) if name.startswith(prefix)]
+    listed = subprocess.run(["nm", "-D", "--defined-only", str(library)], capture_output=True, text=True,
+                            check=True, timeout=60).stdout
+    exported = {line.split()[-1] for line in listed.splitlines() if line.strip()}
+    return "".join(f"int {name}(void) {{ return 3; }}\n" for name in wanted if name not in exported)
+
 
 # ---- building --------------------------------------------------------------------------------
 
@@ -211,17 +364,18 @@ def guid_for(name: str, description_xml: str, *sources: Path) -> str:
     return "{" + str(uuid.uuid5(GUID_NAMESPACE, f"{name}:{digest.hexdigest()}")) + "}"
 
 
-def compile_library(source: Path, library: Path, defines: dict[str, str]) -> Path:
-    """`cc -shared -fPIC -O2 -Wall -Werror` of one C file into `library`; raises with the
-    compiler's messages when it fails."""
-    command = ["cc", *CFLAGS, *(f"-D{k}={v}" for k, v in defines.items()), "-o", str(library), str(source), "-lm"]
+def compile_library(source: Path, library: Path, defines: dict[str, str], *more: Path) -> Path:
+    """`cc -shared -fPIC -O2 -Wall -Werror` of one C file (and `more`) into `library`; raises
+    with the compiler's messages when it fails."""
+    command = ["cc", *CFLAGS, *(f"-D{k}={v}" for k, v in defines.items()), "-o", str(library), str(source),
+               *map(str, more), "-lm"]
     done = subprocess.run(command, capture_output=True, text=True, timeout=120)
     if done.returncode != 0:
         raise RuntimeError(f"compiling {source.name} failed ({' '.join(command)}):\n{done.stderr}")
     return library
 
 
-def zip_fmu(fmu: Path, description_xml: str, library: Path, platform: str, model_identifier: str) -> Path:
+def zip_fmu(fmu: Path, description_xml: str | bytes, library: Path, platform: str, model_identifier: str) -> Path:
     with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("modelDescription.xml", description_xml)
         archive.write(library, f"binaries/{platform}/{model_identifier}{fmpy.sharedLibraryExtension}")
@@ -237,6 +391,21 @@ def build_c_fmu(dest: Path, work: Path, name: str, fmi_version: str, source: str
     library = compile_library(C_SOURCES / source, work / f"{name}{fmpy.sharedLibraryExtension}", defines)
     platform = fmpy.platform_tuple if fmi_version == "3.0" else fmpy.platform
     return zip_fmu(dest / f"{name}.fmu", description_xml, library, platform, name)
+
+
+def build_stair_fmu(dest: Path, work: Path, name: str) -> Path:
+    """One of STAIR_FMUS: its model, then the stubs of what it does not export, in one library."""
+    version, source, template, encoding = STAIR_FMUS[name]
+    sources = [C_SOURCES / source, C_SOURCES / "stair_model.h"]
+    guid = guid_for(name, template, *sources)
+    defines = {"MODEL_IDENTIFIER": name, "MODEL_GUID": f'"{guid}"'}
+    library = work / f"{name}{fmpy.sharedLibraryExtension}"
+    compile_library(C_SOURCES / source, library, defines)
+    stubs = work / f"{name}_stubs.c"
+    stubs.write_text(stub_source(library, version, name))
+    compile_library(C_SOURCES / source, library, defines, stubs)
+    platform = fmpy.platform_tuple if version == "3.0" else fmpy.platform
+    return zip_fmu(dest / f"{name}.fmu", template.replace("{guid}", guid).encode(encoding), library, platform, name)
 
 
 def build_foreign_fmus(dest: Path) -> dict[str, Path]:
@@ -256,6 +425,8 @@ def build_foreign_fmus(dest: Path) -> dict[str, Path]:
         built["Fmi1Integrator"] = build_c_fmu(dest, work, "Fmi1Integrator", "1.0", "fmi1_integrator.c", fmi1)
         for fmu in C2_FMUS:
             built[fmu.name] = build_c_fmu(dest, work, fmu.name, "2.0", fmu.source, fmu.description_xml())
+        for name in STAIR_FMUS:
+            built[name] = build_stair_fmu(dest, work, name)
         for name, parts in F3_FMUS.items():
             template = FMI3_TEMPLATE.format(name=name, guid="{guid}", tool=GENERATION_TOOL, **parts)
             built[name] = build_c_fmu(dest, work, name, "3.0", "empty.c", template)
