@@ -1,7 +1,8 @@
 """The ``master`` command line: run, validate, info and container, plus the subcommands of the
 installed extensions (master.extensions; this project's: build, report, map, sweep, findings).
 
-Exit codes: 0 the run reached its stop time (or the command succeeded); 2 bad input or usage;
+Exit codes: 0 the run reached its stop time, or an FMU ended it (or the command succeeded); 2 bad
+input or usage;
 3 an FMU stopped the run (results kept); 4 an observer stopped the run (e.g. divergence
 detected; results kept); 128 + the signal's number when SIGINT (130) or SIGTERM (143)
 interrupted it (results kept); 141 when the reader of the output went away; 1 anything else.
@@ -221,7 +222,7 @@ def _run(arguments: argparse.Namespace, extensions) -> int:
     from .api import run_scenario
     from .extensions import run_observers
     from .observers import CsvWriter, PlotWriter, Progress
-    from .outcome import COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER
+    from .outcome import COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, TERMINATED
     from .plan import prepare
     with tempfile.TemporaryDirectory(prefix="master-") as workdir:
         plan = prepare(arguments.scenario, Path(workdir), run_options(arguments))
@@ -232,11 +233,11 @@ def _run(arguments: argparse.Namespace, extensions) -> int:
             observers.append(PlotWriter(out, arguments.plot, arguments.every))
         outcome = run_scenario(plan, out, observers)
     print(f"{plan.description.run_name}: {outcome.status}: {outcome.message} -> {out}")
-    if outcome.status != COMPLETED:
+    if outcome.status not in (COMPLETED, TERMINATED):
         print(f"master: {outcome.message}", file=sys.stderr)
     if outcome.status == INTERRUPTED:
         return 128 + signal.Signals[outcome.signal].value
-    return {COMPLETED: EXIT_OK, STOPPED_BY_FMU: EXIT_STOPPED_BY_FMU,
+    return {COMPLETED: EXIT_OK, TERMINATED: EXIT_OK, STOPPED_BY_FMU: EXIT_STOPPED_BY_FMU,
             STOPPED_BY_OBSERVER: EXIT_STOPPED_BY_OBSERVER}[outcome.status]
 
 

@@ -4,9 +4,13 @@ Call sequence per instance: instantiate, setup(t0, t_n), set parameters, enter
 initialization, initial exchange of outputs (in stepping order), exit initialization, then
 for k = 0 .. n-1 the algorithm's step from t_k = t0 + k*T, then terminate, and free always,
 also after a failure (master.fmi maps these to each standard's calls). A call that returns
-Discard, Error or Fatal, or an FMI 3.0 step that asks to terminate, ends the run cleanly: the
-instances that may still be terminated are, all are freed, the observers see the outcome,
-and the FMU's own log messages are quoted in the message.
+Discard, Error or Fatal ends the run cleanly: the instances that may still be terminated are,
+all are freed, the observers see the outcome, and the FMU's own log messages are quoted in the
+message. An FMU that asks to end the simulation in step k (master.fmi: FMI 3.0
+terminateSimulation, FMI 1.0/2.0 Discard with the terminated status) ends the run normally
+(TERMINATED): the step is completed by every instance, its row recorded at the earliest time
+an asking FMU reached (its last successful time, t_k+1 when it completed the step), and the
+run ends there.
 
 SIGINT and SIGTERM during a run (in the main thread) are deferred: the handler only notes
 the signal, and the run stops at the end of the communication step under way, never inside
@@ -14,7 +18,6 @@ FMU code, with the status INTERRUPTED and the signal's name.
 """
 from __future__ import annotations
 
-import ctypes
 import signal
 import threading
 import time as clock
@@ -25,14 +28,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
 from .algorithms import Algorithm, algorithm_named
 from .errors import FmuStatusError
-from .fmi import STATUS_LABELS, FmuLog, open_binary, shared_fmu_log
+from .fmi import STATUS_LABELS, Exchange, FmuLog, open_binary, shared_fmu_log
 from .fmus import Variable
 from .observers import Observer
-from .outcome import (COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, FmuFailure,
+from .outcome import (COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, TERMINATED, FmuFailure,
                       Outcome)
 from .plan import RunPlan
 
@@ -67,18 +69,12 @@ class Instance:
             raise FmuStatusError(FmuFailure(name, "loading its binary", "Error", self.time,
                                             (("", str(error)),))) from error
         inputs = [c for c in plan.couplings if c.connection.end_element == name]
-        self._input_vrs, self._input_values = _arrays([c.end.value_reference for c in inputs])
-        self._sources = np.array([slot_of.get(DELAYED + c.connection.start, slot_of[c.connection.start])
-                                  for c in inputs], dtype=np.intp)
-        self._factors = np.array([c.connection.factor for c in inputs])
-        self._offsets = np.array([c.connection.offset for c in inputs])
-        self._transformed = bool(np.any(self._factors != 1.0) or np.any(self._offsets != 0.0))
-        recorded = plan.recorded[name]
-        self._read_vrs, self._read_values = _arrays([v.value_reference for v in recorded])
-        first = slot_of[f"{name}.{recorded[0].name}"] if recorded else 0
-        self._slots = slice(first, first + len(recorded))
-        self._input_pointer = _pointer(self._input_values)
-        self._read_pointer = _pointer(self._read_values)
+        self._inputs = [_Inputs.of(self._binary, fmi_type, group, slot_of)
+                        for fmi_type, group in _by_type(inputs, lambda c: c.end).items()]
+        self._reads = [(self._binary.exchange(fmi_type, [v.value_reference for v in group]),
+                        np.array([slot_of[f"{name}.{v.name}"] for v in group], dtype=np.intp))
+                       for fmi_type, group in _by_type(plan.recorded[name], lambda v: v).items()]
+        self.ended_at: float | None = None  # the time (s) it reached when it asked to end the run
 
     # ------------------------------------------------------------------ life cycle
     def instantiate(self) -> None:
@@ -132,27 +128,24 @@ class Instance:
 
     # ------------------------------------------------------------------ exchange (Stepper)
     def set_inputs(self, values: np.ndarray) -> None:
-        if self._due and len(self._sources):
-            np.take(values, self._sources, out=self._input_values)
-            if self._transformed:
-                self._input_values *= self._factors
-                self._input_values += self._offsets
-            self._call(self._binary.set_reals, self._input_vrs, len(self._sources), self._input_pointer)
+        if self._due:
+            for inputs in self._inputs:
+                inputs.take(values)
+                self._call(self._binary.set, inputs.exchange)
 
     def do_step(self, time: float, step_size: float) -> None:
         """doStep from `time` over the base `step_size` (s), or over M base steps with rate M
         (plan_step); nothing on the base steps in between."""
         if self._due:
             self.time = time
-            if self._call(self._binary.do_step, time, self._macro_step if self._rate > 1 else step_size):
-                raise FmuStatusError(FmuFailure(self.name, "fmi3DoStep", "terminateSimulation", time,
-                                                self._log.take(self.name)))
+            self.ended_at = self._call(self._binary.do_step, time,
+                                       self._macro_step if self._rate > 1 else step_size)
 
     def read(self, values: np.ndarray) -> None:
-        count = self._slots.stop - self._slots.start
-        if count and self._due:
-            self._call(self._binary.get_reals, self._read_vrs, count, self._read_pointer)
-            values[self._slots] = self._read_values
+        if self._due:
+            for exchange, slots in self._reads:
+                self._call(self._binary.get, exchange)
+                values[slots] = exchange.values
         if self._fifo is not None:
             self._fifo.append(values[self._feeding].copy())
             values[self._delayed] = self._fifo.popleft()
@@ -172,14 +165,47 @@ class Instance:
             self.fmu_ns += clock.perf_counter_ns() - started
 
 
-def _arrays(value_references: Sequence[int]):
-    """A ctypes array of the value references and a float64 numpy buffer of the same length."""
-    return (fmi2ValueReference * len(value_references))(*value_references), np.zeros(len(value_references))
+@dataclass(frozen=True)
+class _Inputs:
+    """An instance's inputs of one FMI type: their sources in the value vector, the linear
+    transformations of their connections, and the Exchange that sets them. `scratch` (float64,
+    (count,)) holds the transformed values: the exchange's own buffer when it is float64."""
+
+    exchange: Exchange
+    sources: np.ndarray
+    factors: np.ndarray
+    offsets: np.ndarray
+    transformed: bool
+    scratch: np.ndarray
+
+    @classmethod
+    def of(cls, binary, fmi_type: str, couplings: Sequence, slot_of: dict[str, int]) -> "_Inputs":
+        exchange = binary.exchange(fmi_type, [c.end.value_reference for c in couplings])
+        factors = np.array([c.connection.factor for c in couplings])
+        offsets = np.array([c.connection.offset for c in couplings])
+        return cls(exchange=exchange, factors=factors, offsets=offsets,
+                   sources=np.array([slot_of.get(DELAYED + c.connection.start, slot_of[c.connection.start])
+                                     for c in couplings], dtype=np.intp),
+                   transformed=bool(np.any(factors != 1.0) or np.any(offsets != 0.0)),
+                   scratch=exchange.values if exchange.values.dtype == np.float64 else np.zeros(exchange.count))
+
+    def take(self, values: np.ndarray) -> None:
+        """Fill the exchange's buffer from the value vector (an integer or Boolean input takes
+        the integral value plan validation guarantees; Boolean: nonzero)."""
+        np.take(values, self.sources, out=self.scratch)
+        if self.transformed:
+            self.scratch *= self.factors
+            self.scratch += self.offsets
+        if self.scratch is not self.exchange.values:
+            self.exchange.values[:] = self.scratch
 
 
-def _pointer(buffer: np.ndarray):
-    """A C pointer to the (fixed) data of a float64 buffer."""
-    return buffer.ctypes.data_as(ctypes.POINTER(fmi2Real))
+def _by_type(items: Sequence, variable_of: Callable) -> dict[str, list]:
+    """`items` grouped by the FMI type of variable_of(item), each group in their order."""
+    groups: dict[str, list] = {}
+    for item in items:
+        groups.setdefault(variable_of(item).fmi_type, []).append(item)
+    return groups
 
 
 def slots(plan: RunPlan) -> dict[str, int]:
@@ -210,6 +236,7 @@ def run(plan: RunPlan, observers: Sequence[Observer] = ()) -> Outcome:
     experiment = plan.experiment
     plan = plan.recording(_observed(plan.variables, observers))
     for observer in observers:
+        observer.on_types(plan.integral)
         observer.on_start(plan.description, plan.variables, experiment)
     log = shared_fmu_log()
     log.clear()
@@ -230,13 +257,14 @@ def run(plan: RunPlan, observers: Sequence[Observer] = ()) -> Outcome:
             status, message = INTERRUPTED, _interrupted_message(signal.SIGINT, progress.time)
         finally:
             cleanup = _shut_down(instances)
-    if cleanup is not None and status == COMPLETED:
+    if cleanup is not None and status in (COMPLETED, TERMINATED):
         status, message, failure = STOPPED_BY_FMU, str(cleanup), cleanup.failure
     outcome = Outcome(status=status, time=progress.time, message=message, steps=progress.steps,
                       wall_time_s=clock.perf_counter() - started,
                       fmu_time_s={i.name: i.fmu_ns * 1e-9 for i in instances},
                       stepping_wall_time_s=progress.stepping_wall_s,
                       stepping_fmu_time_s=progress.stepping_fmu_ns * 1e-9, failure=failure,
+                      ended_by=progress.ended_by if status == TERMINATED else (),
                       signal=signal.Signals(received[0]).name if status == INTERRUPTED else None)
     for observer in observers:
         observer.on_end(outcome)
@@ -268,13 +296,14 @@ def _interrupted_message(number: int, time: float) -> str:
 
 @dataclass
 class _Progress:
-    """The last time (s) with a complete row, the number of steps taken, and the wall and
-    in-FMU time of the stepping loop so far."""
+    """The last time (s) with a complete row, the number of steps taken, the wall and in-FMU
+    time of the stepping loop so far, and the instances that asked to end the run (at `time`)."""
 
     time: float
     steps: int = 0
     stepping_wall_s: float = 0.0
     stepping_fmu_ns: int = 0
+    ended_by: tuple[str, ...] = ()
 
 
 def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], values: np.ndarray,
@@ -293,8 +322,14 @@ def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], va
             for instance in coupled:
                 instance.plan_step(k, experiment.steps, experiment.step_size)
             algorithm.step(instances, experiment.time(k), experiment.step_size, values)
-            progress.time, progress.steps = experiment.time(k + 1), k + 1
+            progress.steps = k + 1
+            ending = [instance for instance in instances if instance.ended_at is not None]
+            progress.time = min([experiment.time(k + 1)] + [i.ended_at for i in ending])
             reason = _notify(observers, progress.time, values)
+            if ending:
+                progress.ended_by = tuple(i.name for i in ending if i.ended_at == progress.time)
+                return TERMINATED, (f"{', '.join(progress.ended_by)} ended the simulation at "
+                                    f"t={progress.time!r} s after {progress.steps} steps")
     finally:
         progress.stepping_wall_s = clock.perf_counter() - loop_started
         progress.stepping_fmu_ns = sum(i.fmu_ns for i in instances) - fmu_ns_before

@@ -10,7 +10,9 @@ instantiate            fmiInstantiateSlave     fmi2Instantiate           fmi3Ins
 setup(t0, t_end)       (kept for initialize)   fmi2SetupExperiment       (kept for enter)
 enter_initialization   fmiInitializeSlave      fmi2EnterInitialization…  fmi3EnterInitialization…
 exit_initialization    (nothing)               fmi2ExitInitialization…   fmi3ExitInitialization…
-set_reals / get_reals  fmiSetReal / GetReal    fmi2SetReal / GetReal     fmi3SetFloat64 / GetFloat64
+set / get (Exchange)   fmiSet/GetReal,         fmi2Set/GetReal,          fmi3Set/GetFloat64,
+                       Integer, Boolean        Integer, Boolean          Float32, Int8 ... UInt64,
+                                                                         Boolean (Enumeration: Int64)
 do_step                fmiDoStep               fmi2DoStep                fmi3DoStep
 terminate, free        fmiTerminateSlave, …    fmi2Terminate, …          fmi3Terminate, …
 =====================  ======================  ========================  =======================
@@ -19,6 +21,13 @@ FMI 1.0 has no initialization mode: its parameters are set before fmiInitializeS
 initial exchange of the master sets inputs after it (allowed between steps in FMI 1.0).
 Every failing call raises FMPy's FMICallException naming the standard's function; free never
 unloads the library (see engine.Instance.free).
+
+An FMU may end the run: do_step returns the time it reached (its last successful time) when
+fmi3DoStep sets terminateSimulation (with OK, Warning or Discard), or when fmi2DoStep (fmiDoStep)
+returns Discard and fmi2GetBooleanStatus(fmi2Terminated) (fmiGetBooleanStatus, asked with the same
+status kind 3: FMI 1.0 declares no fmiTerminated) says true; the time is
+fmi2GetRealStatus(fmi2LastSuccessfulTime) (FMI 3.0: lastSuccessfulTime), t + h where the FMU
+cannot say. A Discard without it stays a failure.
 """
 from __future__ import annotations
 
@@ -26,21 +35,49 @@ import ctypes
 import logging
 from abc import ABC, abstractmethod
 from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import cache, cached_property
+
+import numpy as np
 
 from fmpy.fmi1 import (FMICallException, FMU1Slave, fmi1CallbackFunctions, fmi1CallbackLoggerTYPE,
                        fmi1Status)
 from fmpy.fmi1 import defaultCallbacks as fmi1_default_callbacks
-from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2LastSuccessfulTime, fmi2Terminated, fmi2ValueReference)
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3LogMessageCallback
 from fmpy.logging import addLoggerProxy
 
 from .fmus import FmuInterface, Variable
 
-ERROR = 3  # the status FMPy's FMICallException carries for a call that failed outright
+DISCARD, ERROR = 2, 3  # statuses of FMPy's FMICallException; ERROR also for a call that failed outright
 STATUS_LABELS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 FMU_LOGGER = logging.getLogger("master.fmu")
 FMU_LOGGER.addHandler(logging.NullHandler())  # run_scenario adds <out>/fmu.log
+# the FMI 1.0/2.0 type of each exchanged variable type -> (the calls' type name, its C type); an
+# FMI 1.0 fmiBoolean is a char, held as an int8 so that numpy sees a number
+FMI2_TYPES = {"Real": ("Real", ctypes.c_double), "Integer": ("Integer", ctypes.c_int),
+              "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_int)}
+FMI1_TYPES = {**FMI2_TYPES, "Boolean": ("Boolean", ctypes.c_int8)}
+FMI3_TYPES = {"Float64": ("Float64", ctypes.c_double), "Float32": ("Float32", ctypes.c_float),
+              "Boolean": ("Boolean", ctypes.c_bool), "Enumeration": ("Int64", ctypes.c_int64),
+              **{f"{sign}Int{bits}": (f"{sign}Int{bits}", getattr(ctypes, f"c_{sign.lower()}int{bits}"))
+                 for sign in ("", "U") for bits in (8, 16, 32, 64)}}
+
+
+@dataclass(frozen=True)
+class Exchange:
+    """The variables of one FMI type that one instance exchanges in one call: the calls' type
+    name (`kind`: Real, Integer, Float32, Int64 ...), their value references, and a C buffer of
+    that type with its numpy view (`values`, shape (count,)) and the pointer the call takes."""
+
+    kind: str
+    value_references: ctypes.Array
+    count: int
+    buffer: ctypes.Array
+    values: np.ndarray
+    pointer: object
 
 
 class FmuLog:
@@ -103,10 +140,37 @@ def shared_fmu_log() -> FmuLog:
 
 
 class Binary(ABC):
-    """One instance of an FMU's shared library, driven through the standard's calls."""
+    """One instance of an FMU's shared library, driven through the standard's calls.
+    `TYPES` maps each FMI type it exchanges to (the calls' type name, its C type); `PREFIX`
+    names its calls (fmi1, fmi2, fmi3)."""
+
+    TYPES: dict[str, tuple[str, type]]
+    PREFIX: str
 
     def __init__(self, slave):
         self._slave = slave
+
+    def exchange(self, fmi_type: str, value_references: Sequence[int]) -> Exchange:
+        """An Exchange of these variables, all of `fmi_type` (a key of TYPES)."""
+        kind, c_type = self.TYPES[fmi_type]
+        count = len(value_references)
+        buffer = (c_type * count)()
+        argument = ctypes.c_char if kind == "Boolean" and c_type is ctypes.c_int8 else c_type
+        return Exchange(kind=kind, value_references=(fmi2ValueReference * count)(*value_references),
+                        count=count, buffer=buffer, values=np.ctypeslib.as_array(buffer) if count else np.zeros(0),
+                        pointer=ctypes.cast(buffer, ctypes.POINTER(argument)))
+
+    def get(self, exchange: Exchange) -> None:
+        """Read the exchange's variables into its buffer."""
+        self._call_values("Get", exchange)
+
+    def set(self, exchange: Exchange) -> None:
+        """Set the exchange's variables from its buffer."""
+        self._call_values("Set", exchange)
+
+    def _call_values(self, direction: str, exchange: Exchange) -> None:
+        getattr(self._slave, f"{self.PREFIX}{direction}{exchange.kind}")(
+            self._slave.component, exchange.value_references, exchange.count, exchange.pointer)
 
     @abstractmethod
     def instantiate(self, log: FmuLog) -> None:
@@ -130,16 +194,27 @@ class Binary(ABC):
             [variable.value_reference], [float(value) if kind == "Real" else value])
 
     @abstractmethod
-    def set_reals(self, value_references, count: int, values) -> None:
-        """Set `count` Real (Float64) inputs from the C arrays given."""
+    def do_step(self, time: float, step_size: float) -> float | None:
+        """Step from `time` over `step_size` (s); None, or the time (s) the FMU reached when it
+        asks to end the run."""
 
-    @abstractmethod
-    def get_reals(self, value_references, count: int, values) -> None:
-        """Read `count` Real (Float64) variables into the C array `values`."""
-
-    @abstractmethod
-    def do_step(self, time: float, step_size: float) -> bool:
-        """Step from `time` over `step_size` (s); True when the FMU asks to end the run."""
+    def _ended_at(self, error: FMICallException, time: float, step_size: float) -> float:
+        """After a step that raised `error`: the time (s) the FMU reached if it returned
+        Discard and says it ended the simulation (the FMI 1.0/2.0 terminated status, kind 3);
+        `error` again otherwise."""
+        if error.status != DISCARD:
+            raise error
+        try:
+            terminated = _plain(self._slave.getBooleanStatus(fmi2Terminated))
+        except FMICallException:
+            terminated = False
+        if not terminated:
+            raise error
+        try:
+            reached = float(_plain(self._slave.getRealStatus(fmi2LastSuccessfulTime)))
+        except FMICallException:
+            reached = time + step_size
+        return _within(reached, time, step_size)
 
     @abstractmethod
     def terminate(self) -> None: ...
@@ -150,9 +225,10 @@ class Binary(ABC):
 
 
 class Fmi1Binary(Binary):
+    TYPES, PREFIX = FMI1_TYPES, "fmi1"
     # FMPy 0.3.32 declares these as returning a string: a failing status would be read as a
     # pointer (and crash the process); they return fmiStatus
-    STATUS_FUNCTIONS = ("fmi1InitializeSlave", "fmi1DoStep")
+    STATUS_FUNCTIONS = ("fmi1InitializeSlave", "fmi1DoStep", "fmi1GetBooleanStatus", "fmi1GetRealStatus")
 
     def __init__(self, slave):
         super().__init__(slave)
@@ -170,15 +246,12 @@ class Fmi1Binary(Binary):
     def exit_initialization(self) -> None:
         pass
 
-    def set_reals(self, value_references, count, values) -> None:
-        self._slave.fmi1SetReal(self._slave.component, value_references, count, values)
-
-    def get_reals(self, value_references, count, values) -> None:
-        self._slave.fmi1GetReal(self._slave.component, value_references, count, values)
-
-    def do_step(self, time, step_size) -> bool:
-        self._slave.fmi1DoStep(self._slave.component, time, step_size, True)
-        return False
+    def do_step(self, time, step_size) -> float | None:
+        try:
+            self._slave.fmi1DoStep(self._slave.component, time, step_size, True)
+        except FMICallException as error:
+            return self._ended_at(error, time, step_size)
+        return None
 
     def terminate(self) -> None:
         self._slave.fmi1TerminateSlave(self._slave.component)
@@ -188,6 +261,8 @@ class Fmi1Binary(Binary):
 
 
 class Fmi2Binary(Binary):
+    TYPES, PREFIX = FMI2_TYPES, "fmi2"
+
     def instantiate(self, log: FmuLog) -> None:
         try:
             self._slave.instantiate(callbacks=log.callbacks, loggingOn=True)
@@ -203,15 +278,12 @@ class Fmi2Binary(Binary):
     def exit_initialization(self) -> None:
         self._slave.exitInitializationMode()
 
-    def set_reals(self, value_references, count, values) -> None:
-        self._slave.fmi2SetReal(self._slave.component, value_references, count, values)
-
-    def get_reals(self, value_references, count, values) -> None:
-        self._slave.fmi2GetReal(self._slave.component, value_references, count, values)
-
-    def do_step(self, time, step_size) -> bool:
-        self._slave.fmi2DoStep(self._slave.component, time, step_size, True)
-        return False
+    def do_step(self, time, step_size) -> float | None:
+        try:
+            self._slave.fmi2DoStep(self._slave.component, time, step_size, True)
+        except FMICallException as error:
+            return self._ended_at(error, time, step_size)
+        return None
 
     def terminate(self) -> None:
         self._slave.terminate()
@@ -221,8 +293,11 @@ class Fmi2Binary(Binary):
 
 
 class Fmi3Binary(Binary):
-    """FMI 3.0 co-simulation without event mode and without early return: Float64 scalars
-    are exchanged; parameters of every scalar type are set through their own setter."""
+    """FMI 3.0 co-simulation without event mode and without early return: scalars of every
+    numeric type and Boolean are exchanged; parameters of every scalar type are set through
+    their own setter."""
+
+    TYPES, PREFIX = FMI3_TYPES, "fmi3"
 
     def __init__(self, slave):
         super().__init__(slave)
@@ -247,21 +322,38 @@ class Fmi3Binary(Binary):
         getattr(self._slave, f"set{kind}")([variable.value_reference],
                                           [float(value) if variable.type == "Real" else value])
 
-    def set_reals(self, value_references, count, values) -> None:
-        self._slave.fmi3SetFloat64(self._slave.component, value_references, count, values, count)
+    def _call_values(self, direction: str, exchange: Exchange) -> None:
+        getattr(self._slave, f"fmi3{direction}{exchange.kind}")(
+            self._slave.component, exchange.value_references, exchange.count, exchange.pointer, exchange.count)
 
-    def get_reals(self, value_references, count, values) -> None:
-        self._slave.fmi3GetFloat64(self._slave.component, value_references, count, values, count)
-
-    def do_step(self, time, step_size) -> bool:
-        self._slave.fmi3DoStep(self._slave.component, time, step_size, True, *self._step_outputs)
-        return bool(self._flags[1].value)
+    def do_step(self, time, step_size) -> float | None:
+        self._flags[1].value = False
+        try:
+            self._slave.fmi3DoStep(self._slave.component, time, step_size, True, *self._step_outputs)
+        except FMICallException as error:
+            if error.status != DISCARD or not self._flags[1].value:
+                raise
+        if not self._flags[1].value:
+            return None
+        return _within(self._last_time.value, time, step_size)
 
     def terminate(self) -> None:
         self._slave.terminate()
 
     def free(self) -> None:
         self._slave.fmi3FreeInstance(self._slave.component)
+
+
+def _plain(value):
+    """A status value FMPy returns, as Python's (FMU1Slave returns the ctypes object; an
+    fmiBoolean is a char)."""
+    value = getattr(value, "value", value)
+    return value != b"\0" if isinstance(value, bytes) else value
+
+
+def _within(reached: float, time: float, step_size: float) -> float:
+    """The time an FMU says it reached (s), kept within its step [time, time + step_size]."""
+    return min(max(reached, time), time + step_size)
 
 
 BINARIES = {"1.0": (FMU1Slave, Fmi1Binary), "2.0": (FMU2Slave, Fmi2Binary), "3.0": (FMU3Slave, Fmi3Binary)}

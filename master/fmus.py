@@ -26,6 +26,9 @@ FMI_VERSIONS = ("1.0", "2.0", "3.0")
 # the SSP/FMI 2.0 type class of each FMI 3.0 type (SSD connectors and SSV values use these)
 TYPE_CLASS = {"Float64": "Real", "Float32": "Real", "Enumeration": "Enumeration",
               **{f"{sign}Int{bits}": "Integer" for sign in ("", "U") for bits in (8, 16, 32, 64)}}
+# the types of scalars the master exchanges and records: FMI 1.0/2.0's and FMI 3.0's numbers,
+# Booleans and Enumerations (not String, Binary, Clock)
+EXCHANGED_TYPES = ("Real", "Integer", "Boolean", "Enumeration", *TYPE_CLASS)
 # the integer range of each FMI type an Integer value can be set to
 INTEGER_RANGES = {"Integer": (-2**31, 2**31 - 1), "Enumeration": (-2**31, 2**31 - 1),
                   **{f"Int{bits}": (-2**(bits - 1), 2**(bits - 1) - 1) for bits in (8, 16, 32, 64)},
@@ -53,9 +56,14 @@ class Variable:
     declares_dependencies: bool = True
 
     @property
-    def is_real_scalar(self) -> bool:
-        """Whether the master can exchange it: a 64-bit Real scalar."""
-        return self.fmi_type in ("Real", "Float64") and not self.dimensions
+    def is_exchanged(self) -> bool:
+        """Whether the master can exchange and record it: a scalar of EXCHANGED_TYPES."""
+        return self.fmi_type in EXCHANGED_TYPES and not self.dimensions
+
+    @property
+    def is_integral(self) -> bool:
+        """Whether its values are integers (Integer, Enumeration, Boolean as 0/1)."""
+        return self.type in ("Integer", "Enumeration", "Boolean")
 
 
 @dataclass(frozen=True)

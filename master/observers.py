@@ -4,6 +4,8 @@ Interface (subclass Observer, override what you need):
 * ``columns(variables) -> names | None`` first: which of the run's ``instance.variable``
   names the observer reads; None (the default) means all. The master reads from the FMUs
   only what some observer asks for, plus what the connections carry;
+* ``on_types(integral)`` just before on_start: for each of the variables, whether its values
+  are integers (Integer, Enumeration, Boolean as 0/1; the value vector holds them as float64);
 * ``on_start(system, variables, experiment)`` before any FMU is instantiated: the
   SystemDescription, the names ``instance.variable`` of the value vector, and the
   Experiment (start, stop, step (s), steps, algorithm and why);
@@ -49,6 +51,9 @@ class Observer:
     def columns(self, variables: Sequence[str]) -> Collection[str] | None:
         """The names of `variables` this observer reads in on_step; None: every one."""
         return None
+
+    def on_types(self, integral: Sequence[bool]) -> None:
+        """Called once before on_start: whether each variable's values are integers."""
 
     def on_start(self, system: SystemDescription, variables: Sequence[str], experiment: Experiment) -> None:
         """Called once before instantiation."""
@@ -98,7 +103,8 @@ def _pattern_expression(pattern: str) -> re.Pattern:
 class CsvWriter(Observer):
     """Streams rows to `path`: ``"time"`` then the selected ``"instance.variable"`` columns
     (FMPy's format: quoted header, one row per line, each number in Python's shortest
-    round-trip form, `repr`), every `every`-th row plus the last one. Rows are kept in a
+    round-trip form, `repr`; Integer, Enumeration and Boolean columns as integers, 0/1), every
+    `every`-th row plus the last one. Rows are kept in a
     block of BLOCK_ROWS and written as whole lines at least every FLUSH_SECONDS, so a failed
     or killed run leaves a file whose complete lines all parse."""
 
@@ -108,6 +114,8 @@ class CsvWriter(Observer):
     def __init__(self, path: Path, patterns: Sequence[str] = (), every: int = 1):
         self.path, self.patterns, self.every = path, tuple(patterns), max(1, every)
         self._columns = np.zeros(0, dtype=np.intp)
+        self._integral: Sequence[bool] = ()
+        self._integer_cells = np.zeros(0, dtype=np.intp)  # the block's integer columns
         self._block = np.zeros((0, 1))
         self._count = 0  # rows in the block
         self._row = 0
@@ -119,8 +127,13 @@ class CsvWriter(Observer):
     def columns(self, variables):
         return [variables[i] for i in select_columns(variables, self.patterns, "--output")]
 
+    def on_types(self, integral):
+        self._integral = integral
+
     def on_start(self, system, variables, experiment):
         self._columns = np.array(select_columns(variables, self.patterns, "--output"), dtype=np.intp)
+        self._integer_cells = np.array([1 + n for n, i in enumerate(self._columns) if self._integral[i]],
+                                       dtype=np.intp) if len(self._integral) else np.zeros(0, dtype=np.intp)
         self._block = np.zeros((self.BLOCK_ROWS, len(self._columns) + 1))
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
@@ -156,7 +169,7 @@ class CsvWriter(Observer):
     def _flush(self) -> None:
         with naming(self.path):
             if self._count:
-                self._file.write(csv_lines(self._block[:self._count]))
+                self._file.write(csv_lines(self._block[:self._count], self._integer_cells))
                 self.rows_written += self._count
                 self._count = 0
             self._file.flush()
@@ -172,20 +185,29 @@ class CsvWriter(Observer):
 REPR_ONLY = (1e-9, 1e-4)
 
 
-def csv_lines(table: np.ndarray) -> bytes:
+def csv_lines(table: np.ndarray, integers: np.ndarray = np.zeros(0, dtype=np.intp)) -> bytes:
     """The rows of table (n, m) as CSV lines, each number exactly as repr writes it (shortest
-    round-trip decimal; nan, inf), one newline-terminated line per row."""
+    round-trip decimal; nan, inf), the columns `integers` (indices) as integers, one
+    newline-terminated line per row."""
     import orjson
     magnitude = np.abs(table)
     by_repr = ~((magnitude < REPR_ONLY[0]) | (magnitude >= REPR_ONLY[1])) | ~np.isfinite(table)
+    by_repr[:, integers] = False
+    cells = np.where(by_repr, np.nan, table) if by_repr.any() else table
+    if len(integers):  # Python floats and ints: orjson writes an int as one, a nan as null
+        rows = cells.tolist()
+        for row, whole in zip(rows, table[:, integers].astype(np.int64).tolist()):
+            for column, value in zip(integers.tolist(), whole):
+                row[column] = value
+        cells = rows
     if by_repr.any():
-        pieces = orjson.dumps(np.where(by_repr, np.nan, table), option=orjson.OPT_SERIALIZE_NUMPY).split(b"null")
+        pieces = orjson.dumps(cells, option=orjson.OPT_SERIALIZE_NUMPY).split(b"null")
         parts = [b""] * (2 * len(pieces) - 1)
         parts[0::2] = pieces
         parts[1::2] = [repr(value).encode("ascii") for value in table[by_repr].tolist()]
         text = b"".join(parts)
     else:
-        text = orjson.dumps(table, option=orjson.OPT_SERIALIZE_NUMPY)
+        text = orjson.dumps(cells, option=orjson.OPT_SERIALIZE_NUMPY)
     return b"\n".join(text[2:-2].split(b"],[")) + b"\n"
 
 

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-COMPLETED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, INTERRUPTED = (
-    "completed", "stopped by FMU", "stopped by observer", "interrupted")
+COMPLETED, TERMINATED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, INTERRUPTED = (
+    "completed", "terminated", "stopped by FMU", "stopped by observer", "interrupted")
 
 
 @dataclass(frozen=True)
@@ -27,8 +27,9 @@ class FmuFailure:
 class Outcome:
     """How a run ended. `time` (s) is the last time with a complete row; `wall_time_s` the
     run's wall time, `fmu_time_s` the wall time spent inside each instance's FMI calls;
-    `failure` the call that stopped it (status STOPPED_BY_FMU); `signal` the name of the
-    signal that interrupted it (status INTERRUPTED)."""
+    `failure` the call that stopped it (status STOPPED_BY_FMU); `ended_by` the instances that
+    asked to end the simulation at `time` (status TERMINATED: a normal end); `signal` the name
+    of the signal that interrupted it (status INTERRUPTED)."""
 
     status: str
     time: float
@@ -39,6 +40,7 @@ class Outcome:
     stepping_wall_time_s: float = 0.0
     stepping_fmu_time_s: float = 0.0
     failure: FmuFailure | None = None
+    ended_by: tuple[str, ...] = ()
     signal: str | None = None
 
     @property

@@ -120,6 +120,12 @@ class RunPlan:
         """Names ``instance.variable`` of the value vector, in order."""
         return tuple(f"{name}.{v.name}" for name in self.order for v in self.recorded[name])
 
+    @property
+    def integral(self) -> tuple[bool, ...]:
+        """For each of `variables`, whether its values are integers (Integer, Enumeration,
+        Boolean as 0/1)."""
+        return tuple(v.is_integral for name in self.order for v in self.recorded[name])
+
     def recording(self, names: Collection[str] | None) -> "RunPlan":
         """This plan recording only `names` (``instance.variable``) and the outputs that feed
         a connection (the exchange reads them from the value vector); None: all."""
@@ -216,16 +222,35 @@ def _couplings(description: SystemDescription, fmus: dict[str, FmuInterface],
         end = _connection_end(description, fmus, connection, "end", "input", problems)
         if start is None or end is None:
             continue
-        if not (start.is_real_scalar and end.is_real_scalar):
-            if not (start.dimensions or end.dimensions):  # arrays: reported with their connector
-                problems.append(Problem(connection.location, f"{connection.start} -> {connection.end}: only "
-                                        "connections of 64-bit Real scalars are supported (found "
-                                        f"{start.fmi_type} -> {end.fmi_type})"))
+        if start.dimensions or end.dimensions:
+            continue  # reported with their connectors
+        refused = _connection_problem(connection, start, end)
+        if refused:
+            problems.append(Problem(connection.location, f"{connection.start} -> {connection.end}: {refused}"))
             continue
         source = fmus[connection.start_element]
         couplings.append(Coupling(connection=connection, start=start, end=end,
                                   sampled=start.feedthrough and source.has_inputs))
     return tuple(couplings)
+
+
+def _connection_problem(connection: Connection, start: Variable, end: Variable) -> str | None:
+    """Why this output cannot drive this input, or None. Allowed: the same SSP type class
+    (Real, Integer, Boolean, Enumeration; an integer into an integer type that holds every
+    value of the output's), and an Integer into a Real (SSP 1.0's one conversion); a linear
+    transformation only into a Real."""
+    if not (start.is_exchanged and end.is_exchanged):
+        return f"{(start if not start.is_exchanged else end).fmi_type} variables cannot be connected"
+    if start.type != end.type and (start.type, end.type) != ("Integer", "Real"):
+        return (f"the {start.type} output ({start.fmi_type}) cannot drive the {end.type} input ({end.fmi_type}): "
+                "SSP 1.0 converts only Integer to Real")
+    low, high = INTEGER_RANGES.get(start.fmi_type, (0, 0))
+    end_low, end_high = INTEGER_RANGES.get(end.fmi_type, (low, high))
+    if start.type == end.type == "Integer" and not end_low <= low <= high <= end_high:
+        return f"{start.fmi_type} values do not all fit the {end.fmi_type} input"
+    if end.type != "Real" and (connection.factor, connection.offset) != (1.0, 0.0):
+        return f"a linear transformation into the {end.type} input is not supported (only into a Real)"
+    return None
 
 
 def _connection_end(description: SystemDescription, fmus: dict[str, FmuInterface],
@@ -409,7 +434,7 @@ def _declares_no_dependencies(instance: str, couplings: tuple[Coupling, ...]) ->
 
 
 def _recorded_variables(fmu: FmuInterface) -> tuple[Variable, ...]:
-    """The Real outputs and inputs of an FMU, outputs first, in value-reference order."""
-    reals = sorted((v for v in fmu.variables.values() if v.is_real_scalar),
-                   key=lambda v: v.value_reference)
-    return tuple(v for causality in ("output", "input") for v in reals if v.causality == causality)
+    """The scalar outputs and inputs of an FMU of every exchanged type (Real, Integer, Boolean,
+    Enumeration; FMI 3.0's numbers), outputs first, in value-reference order."""
+    scalars = sorted((v for v in fmu.variables.values() if v.is_exchanged), key=lambda v: v.value_reference)
+    return tuple(v for causality in ("output", "input") for v in scalars if v.causality == causality)

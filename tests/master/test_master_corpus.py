@@ -23,7 +23,8 @@ from tests.master.foreign.builders import session_fmu_dir
 CORPUS = Path(__file__).with_name("corpus")
 FOREIGN_FMUS = {"osp_loop": ("C2GainNoDeps", "C2Gain"),
                 "osp_chain": ("C2Ramp", "Fmi1Integrator", "C2Gain", "C2Integrator"),
-                "mixed_fmi": ("C2Ramp", "Py3Gain", "Fmi1Integrator", "C2Gain", "Py3Integrator")}
+                "mixed_fmi": ("C2Ramp", "Py3Gain", "Fmi1Integrator", "C2Gain", "Py3Integrator"),
+                "stairs": ("Fmi1Stair", "C2Stair", "F3Stair", "C2StairLatin1", "C2StairUtf16")}
 
 
 @pytest.fixture(scope="module")
@@ -287,25 +288,6 @@ def test_a_failing_step_is_an_fmi_error_in_every_version(foreign_fmus, tmp_path,
     assert shared_fmu_log().take("wrong_time")  # it said why
     binary.terminate()
     binary.free()
-
-
-def test_an_fmi3_step_that_asks_to_terminate_ends_the_run():
-    """fmi3DoStep's terminateSimulation flag reaches the engine as "stop" (pythonfmu3 cannot set
-    it, so a stand-in for FMPy's slave sets it the way a C FMU writes through the pointer)."""
-    from master.fmi import Fmi3Binary
-
-    class Slave:
-        component = object()
-
-        def __init__(self, terminate: bool):
-            self.terminate = terminate
-
-        def fmi3DoStep(self, component, time, step_size, no_set_state, event, terminate, early, last):
-            terminate._obj.value = self.terminate
-            last._obj.value = time + step_size
-
-    assert Fmi3Binary(Slave(True)).do_step(0.0, 0.1) is True
-    assert Fmi3Binary(Slave(False)).do_step(0.0, 0.1) is False
 
 
 def _fmi3_fmu(*variables) -> "FmuInterface":

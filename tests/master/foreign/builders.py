@@ -311,6 +311,7 @@ def stair_fmi3(name: str) -> str:
         lines.append(f'    <{kind} name="{variable}" valueReference="{vr}"{_declared(kind)} {attributes}{start_attribute}/>')
         if dependencies is not None:
             outputs.append(f'    <Output valueReference="{vr}" dependencies="{" ".join(map(str, dependencies))}"/>')
+    outputs += [line.replace("<Output", "<InitialUnknown").split(" dependencies")[0] + "/>" for line in outputs]
     items = "".join(f'<Item name="{item}" value="{n}"/>' for n, item in enumerate(MODE_ITEMS, start=1))
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="3.0" modelName="{name}" instantiationToken="{{guid}}"

@@ -17,9 +17,9 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.fmi3 import FMU3Slave
 
-from tests.master.foreign.builders import C2_FMUS, F3_FMUS, PY3_SCRIPTS
+from tests.master.foreign.builders import C2_FMUS, F3_FMUS, PY3_SCRIPTS, STAIR_FMUS
 
-NAMES = {"Fmi1Integrator", *(f.name for f in C2_FMUS), *F3_FMUS, *PY3_SCRIPTS}
+NAMES = {"Fmi1Integrator", *(f.name for f in C2_FMUS), *F3_FMUS, *PY3_SCRIPTS, *STAIR_FMUS}
 ERROR = 3
 
 # FMPy 0.3.32's FMU1Slave declares these FMI 1.0 functions as returning a string (c_char_p), not a
@@ -118,7 +118,7 @@ def test_every_fmu_is_built_valid_with_its_library_where_fmpy_looks(fmus):
             assert b'canHandleVariableCommunicationStepSize="true"' in xml
         else:
             assert md.coSimulation.canHandleVariableCommunicationStepSize, name
-        assert version == ("1.0" if name == "Fmi1Integrator" else "2.0" if name.startswith("C2") else "3.0"), name
+        assert version == ("1.0" if name.startswith("Fmi1") else "2.0" if name.startswith("C2") else "3.0"), name
         reals = [v for v in md.modelVariables if v.type in ("Real", "Float64")]
         assert all(v.start is not None for v in reals if v.causality in ("input", "parameter")), name
 
