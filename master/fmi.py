@@ -40,7 +40,6 @@ from dataclasses import dataclass
 from functools import cache, cached_property
 
 import numpy as np
-
 from fmpy.fmi1 import (FMICallException, FMU1Slave, fmi1CallbackFunctions, fmi1CallbackLoggerTYPE,
                        fmi1Status)
 from fmpy.fmi1 import defaultCallbacks as fmi1_default_callbacks
@@ -68,9 +67,10 @@ FMI3_TYPES = {"Float64": ("Float64", ctypes.c_double), "Float32": ("Float32", ct
 
 @dataclass(frozen=True)
 class Exchange:
-    """The variables of one FMI type that one instance exchanges in one call: the calls' type
-    name (`kind`: Real, Integer, Float32, Int64 ...), their value references, and a C buffer of
-    that type with its numpy view (`values`, shape (count,)) and the pointer the call takes."""
+    """The variables (count >= 1) of one FMI type that one instance exchanges in one call: the
+    calls' type name (`kind`: Real, Integer, Float32, Int64 ...), their value references, and a
+    C buffer of that type with its numpy view (`values`, shape (count,)) and the pointer the
+    call takes."""
 
     kind: str
     value_references: ctypes.Array
@@ -157,7 +157,7 @@ class Binary(ABC):
         buffer = (c_type * count)()
         argument = ctypes.c_char if kind == "Boolean" and c_type is ctypes.c_int8 else c_type
         return Exchange(kind=kind, value_references=(fmi2ValueReference * count)(*value_references),
-                        count=count, buffer=buffer, values=np.ctypeslib.as_array(buffer) if count else np.zeros(0),
+                        count=count, buffer=buffer, values=np.ctypeslib.as_array(buffer),
                         pointer=ctypes.cast(buffer, ctypes.POINTER(argument)))
 
     def get(self, exchange: Exchange) -> None:
