@@ -9,8 +9,8 @@ all are freed, the observers see the outcome, and the FMU's own log messages are
 message. An FMU that asks to end the simulation in step k (master.fmi: FMI 3.0
 terminateSimulation, FMI 1.0/2.0 Discard with the terminated status) ends the run normally
 (TERMINATED): the step is completed by every instance, its row recorded at the earliest time
-an asking FMU reached (its last successful time, t_k+1 when it completed the step), and the
-run ends there.
+an asking FMU reached (its last successful time, t_k+1 when it completed the step; no row when
+that is t_k, nothing of the step done), and the run ends there.
 
 SIGINT and SIGTERM during a run (in the main thread) are deferred: the handler only notes
 the signal, and the run stops at the end of the communication step under way, never inside
@@ -194,8 +194,8 @@ class _Inputs:
         the integral value plan validation guarantees; Boolean: nonzero)."""
         np.take(values, self.sources, out=self.scratch)
         if self.transformed:
-            self.scratch *= self.factors
-            self.scratch += self.offsets
+            np.multiply(self.scratch, self.factors, out=self.scratch)
+            np.add(self.scratch, self.offsets, out=self.scratch)
         if self.scratch is not self.exchange.values:
             self.exchange.values[:] = self.scratch
 
@@ -322,14 +322,11 @@ def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], va
             for instance in coupled:
                 instance.plan_step(k, experiment.steps, experiment.step_size)
             algorithm.step(instances, experiment.time(k), experiment.step_size, values)
-            progress.steps = k + 1
             ending = [instance for instance in instances if instance.ended_at is not None]
-            progress.time = min([experiment.time(k + 1)] + [i.ended_at for i in ending])
-            reason = _notify(observers, progress.time, values)
             if ending:
-                progress.ended_by = tuple(i.name for i in ending if i.ended_at == progress.time)
-                return TERMINATED, (f"{', '.join(progress.ended_by)} ended the simulation at "
-                                    f"t={progress.time!r} s after {progress.steps} steps")
+                return _ended(ending, k, experiment.time(k), experiment.time(k + 1), observers, values, progress)
+            progress.time, progress.steps = experiment.time(k + 1), k + 1
+            reason = _notify(observers, progress.time, values)
     finally:
         progress.stepping_wall_s = clock.perf_counter() - loop_started
         progress.stepping_fmu_ns = sum(i.fmu_ns for i in instances) - fmu_ns_before
@@ -338,6 +335,20 @@ def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], va
     if reason:
         return STOPPED_BY_OBSERVER, reason
     return COMPLETED, f"reached t={progress.time!r} s after {progress.steps} steps"
+
+
+def _ended(ending: list[Instance], k: int, start: float, end: float, observers: Sequence[Observer],
+           values: np.ndarray, progress: _Progress) -> tuple[str, str]:
+    """After step k (from `start` to `end`, s) in which the instances `ending` asked to end the
+    run: its row, at the earliest time one of them reached, unless that is `start` (nothing of
+    the step was completed: the run ends at the row before); (TERMINATED, message)."""
+    reached = min(end, *(instance.ended_at for instance in ending))
+    if reached > start:
+        progress.time, progress.steps = reached, k + 1
+        _notify(observers, reached, values)
+    progress.ended_by = tuple(instance.name for instance in ending if instance.ended_at == reached)
+    return TERMINATED, (f"{', '.join(progress.ended_by)} ended the simulation at t={progress.time!r} s "
+                        f"after {progress.steps} steps")
 
 
 def _initialize(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], values: np.ndarray,

@@ -42,18 +42,30 @@ def test_run_writes_results_summary_and_plot(archive, kit, tmp_path):
 
 
 def test_run_stopped_by_an_fmu_exits_3_with_results_kept(kit, fmu_dir, tmp_path):
-    scenario = (kit.Scenario().add("clock", "MtClock").add("faulty", "MtFaulty", fail_at=0.25, mode=1)
+    scenario = (kit.Scenario().add("clock", "MtClock").add("faulty", "MtFaulty", fail_at=0.25, mode=2)
                 .connect("clock.t", "faulty.u")).write(tmp_path / "faulty", fmu_dir)
     done = master_command("run", str(scenario), "--quiet", cwd=tmp_path)
     assert done.returncode == 3
     assert done.stderr.count("\n") == 1
-    assert "faulty: fmi2DoStep returned Discard at t=0.30000000000000004 s" in done.stderr
-    assert "discarding at t=0.30000000000000004" in done.stderr
+    assert "faulty: fmi2DoStep returned Fatal at t=0.30000000000000004 s" in done.stderr
+    assert "raising at t=0.30000000000000004" in done.stderr
     out = tmp_path / "results" / "faulty"
     _, rows = kit.read_results(out / "results.csv")
     assert rows[-1][0] == pytest.approx(0.3)
     assert json.loads((out / "summary.json").read_text())["status"] == "stopped by FMU"
-    assert "discarding" in (out / "fmu.log").read_text()
+    assert "raising" in (out / "fmu.log").read_text()
+
+
+def test_run_an_fmu_ended_exits_0_on_one_line(kit, fmu_dir, tmp_path):
+    """pythonfmu's Discard comes with fmi2Terminated true: the FMU ended the run."""
+    scenario = (kit.Scenario().add("clock", "MtClock").add("faulty", "MtFaulty", fail_at=0.25, mode=1)
+                .connect("clock.t", "faulty.u")).write(tmp_path / "faulty", fmu_dir)
+    done = master_command("run", str(scenario), "--quiet", cwd=tmp_path)
+    assert done.returncode == 0 and done.stderr == ""
+    assert done.stdout == ("faulty: terminated: faulty ended the simulation at t=0.30000000000000004 s after 3 steps"
+                           " -> results/faulty\n")
+    summary = json.loads((tmp_path / "results" / "faulty" / "summary.json").read_text())
+    assert (summary["status"], summary["ended_by"], summary["failure"]) == ("terminated", ["faulty"], None)
 
 
 def test_validate_and_info(archive, tmp_path):

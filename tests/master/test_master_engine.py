@@ -129,8 +129,18 @@ def _faulty(kit, mode: int):
             .connect("clock.t", "faulty.u"))
 
 
-@pytest.mark.parametrize("mode, status, text", [(1, "Discard", "discarding at t=0.4"),
-                                                 (2, "Fatal", "MtFaultyError('raising at t=0.4')")])
+def test_a_pythonfmu_discard_ends_the_run_where_the_fmu_stood(kit, fmu_dir, tmp_path):
+    """pythonfmu returns fmi2Discard when do_step returns False and then says fmi2Terminated
+    (true) and a last successful time of 0: it ended the simulation without completing the step
+    from 0.4, so the run ends normally at the row of 0.4, the last one."""
+    outcome, r = _run(kit, _faulty(kit, 1), fmu_dir, tmp_path)
+    assert (outcome.status, outcome.ended_by, outcome.time, outcome.steps) == ("terminated", ("faulty",), 0.4, 4)
+    assert outcome.message == "faulty ended the simulation at t=0.4 s after 4 steps"
+    assert r["time"] == [0.0, 0.1, 0.2, 0.30000000000000004, 0.4]
+    assert kit.read_summary(tmp_path / "out")["ended_by"] == ["faulty"]
+
+
+@pytest.mark.parametrize("mode, status, text", [(2, "Fatal", "MtFaultyError('raising at t=0.4')")])
 def test_fmu_failure_stops_the_run_and_keeps_the_results(kit, fmu_dir, tmp_path, mode, status, text):
     outcome, r = _run(kit, _faulty(kit, mode), fmu_dir, tmp_path)
     assert outcome.status == "stopped by FMU"

@@ -242,9 +242,9 @@ def stair_fmi1(name: str) -> str:
     empty DirectDependency (without one FMI 1.0 means every input)."""
     lines = []
     for vr, (variable, causality, kind, _, start, dependencies) in enumerate(STAIR_VARIABLES):
+        discrete = kind != "Real" or (causality == "output" and variable != "clock")
         attributes = ('variability="parameter" causality="internal"' if causality == "parameter" else
-                      f'causality="{causality}"' + (' variability="discrete"' if kind != "Real" or variable != "clock"
-                                                    and causality == "output" else ""))
+                      f'causality="{causality}"' + (' variability="discrete"' if discrete else ""))
         value = f'<{kind}{_declared(kind)}{f" start={chr(34)}{start}{chr(34)}" if start else ""}/>'
         direct = "" if dependencies is None else "<DirectDependency>" + "".join(
             f"<Name>{STAIR_VARIABLES[d][0]}</Name>" for d in dependencies) + "</DirectDependency>"
