@@ -83,6 +83,8 @@ def as_utf8(data: bytes, shown_as: str) -> bytes:
     as UTF-8 bytes, its declaration naming UTF-8 on the same line; SspError (one Problem
     with the line) for an encoding refused as the module docstring says."""
     codec, allowed, text = _decoded(data, shown_as)
+    if text.startswith("\ufeff"):  # the parsers would read what follows as a document's start
+        raise SspError([Problem(f"{shown_as}:1", "a second byte-order mark (U+FEFF) before the document")])
     declaration = DECLARED_ENCODING_TEXT.match(text)
     if declaration is None:
         return text.encode("utf-8")

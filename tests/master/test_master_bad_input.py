@@ -325,6 +325,9 @@ CASES = {
     "UTF-16 declared after a UTF-8 byte-order mark": Case(
         _ssd_bytes_case(lambda ssd: codecs.BOM_UTF8 + ssd.replace(b'"UTF-8"', b'"UTF-16"', 1)), [],
         r"SystemStructure\.ssd:1: declares encoding 'UTF-16' but begins with the byte-order mark of UTF-8", SSD),
+    "two byte-order marks before a declaration (fuzz)": Case(
+        _ssd_bytes_case(lambda ssd: codecs.BOM_UTF8 * 2 + ssd.replace(b'"UTF-8"', b'"rot13"', 1)), [],
+        r"SystemStructure\.ssd:1: a second byte-order mark \(U\+FEFF\) before the document", SSD),
     "UTF-16 without byte-order mark (fuzz)": Case(
         _ssd_bytes_case(lambda ssd: ssd.decode().replace('"UTF-8"', '"EBCDIC-US"', 1).encode("utf-16-le")), [],
         r"SystemStructure\.ssd:1: NUL byte at offset 1: not XML in a single-byte encoding", SSD),

@@ -65,6 +65,7 @@ BYTE_ORDER_MARKS = [b"", codecs.BOM_UTF8, codecs.BOM_UTF16_LE, codecs.BOM_UTF16_
 @given(st.text(max_size=20), st.sampled_from(BYTE_ORDER_MARKS), st.sampled_from(["utf-8", "utf-16-le"]))
 @example("NaNUTF-8", b"", "utf-8")  # expat raises LookupError for an unknown encoding
 @example("EBCDIC-US", b"", "utf-16-le")  # the same, reached through UTF-16 without a byte-order mark
+@example("rot13", codecs.BOM_UTF8 * 2, "utf-8")  # a declaration after a second mark (fuzz campaign)
 def test_any_declared_encoding_byte_order_mark_and_codec(encoding, mark, codec):
     ssd = _valid_ssd().replace('encoding="UTF-8"', f'encoding="{encoding}"', 1)
     _read_folder_with_ssd(mark + ssd.encode(codec, "surrogatepass"))
