@@ -281,7 +281,7 @@ def test_a_failing_step_is_an_fmi_error_in_every_version(foreign_fmus, tmp_path,
     binary.setup(0.0, 1.0)
     binary.enter_initialization()
     binary.exit_initialization()
-    assert binary.do_step(0.0, 0.1) is False
+    assert binary.do_step(0.0, 0.1) is None  # a step that does not end the run
     with pytest.raises(FMICallException) as raised:
         binary.do_step(0.5, 0.1)
     assert raised.value.status in (3, 4) and raised.value.function.endswith("DoStep")
