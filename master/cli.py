@@ -120,8 +120,8 @@ def _parser(extensions) -> argparse.ArgumentParser:
     common.add_argument("--debug", action="store_true", help="print the traceback of a failure")
     parser = Parser(
         prog="master",
-        description="Fixed-step co-simulation master for FMI 2.0 FMUs described by SSP 1.0.",
-        epilog="exit codes: 0 done, 2 bad input or usage, 3 stopped by an FMU (results kept), "
+        description="Fixed-step co-simulation master for FMI 1.0, 2.0 and 3.0 co-simulation FMUs described by SSP 1.0.",
+        epilog="exit codes: 0 done (or an FMU ended the run), 2 bad input or usage, 3 stopped by an FMU (results kept), "
                "4 stopped by an observer (results kept), 130/143 interrupted by SIGINT/SIGTERM "
                "(results kept), 1 other failure")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
