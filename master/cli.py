@@ -1,7 +1,8 @@
 """The ``master`` command line: run, validate, info and container, plus the subcommands of the
 installed extensions (master.extensions; this project's: build, report, map, sweep, findings).
 
-Exit codes: 0 the run reached its stop time (or the command succeeded); 2 bad input or usage;
+Exit codes: 0 the run reached its stop time, or an FMU ended it (or the command succeeded); 2 bad
+input or usage;
 3 an FMU stopped the run (results kept); 4 an observer stopped the run (e.g. divergence
 detected; results kept); 128 + the signal's number when SIGINT (130) or SIGTERM (143)
 interrupted it (results kept); 141 when the reader of the output went away; 1 anything else.
@@ -47,8 +48,24 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
+class _Warnings(logging.Handler):
+    """The warnings of the ``master.input`` logger (what the reader read past, such as an
+    archive entry repeated with identical bytes), one line each on the current stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(f"master: warning: {printable(record.getMessage())}", file=sys.stderr)
+
+
+def _show_input_warnings() -> None:
+    logger = logging.getLogger("master.input")
+    if not any(isinstance(handler, _Warnings) for handler in logger.handlers):
+        logger.addHandler(_Warnings(logging.WARNING))
+        logger.propagate = False
+
+
 def _command(argv: list[str] | None) -> int:
     debug = "--debug" in (sys.argv[1:] if argv is None else argv)
+    _show_input_warnings()
     try:
         from .extensions import entered, installed
         extensions = installed()
@@ -206,7 +223,7 @@ def _run(arguments: argparse.Namespace, extensions) -> int:
     from .api import simulate
     from .extensions import run_observers
     from .observers import CsvWriter, PlotWriter, Progress
-    from .outcome import COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER
+    from .outcome import COMPLETED, INTERRUPTED, STOPPED_BY_FMU, STOPPED_BY_OBSERVER, TERMINATED
 
     def observers(plan, out: Path):
         chosen = [CsvWriter(out / RESULTS_FILE, arguments.output, arguments.every),
@@ -219,11 +236,11 @@ def _run(arguments: argparse.Namespace, extensions) -> int:
                       out=lambda plan: arguments.out or Path("results") / plan.description.run_name)
     outcome, out = result.outcome, result.out
     print(f"{result.run_name}: {outcome.status}: {outcome.message} -> {out}")
-    if outcome.status != COMPLETED:
+    if outcome.status not in (COMPLETED, TERMINATED):
         print(f"master: {outcome.message}", file=sys.stderr)
     if outcome.status == INTERRUPTED:
         return 128 + signal.Signals[outcome.signal].value
-    return {COMPLETED: EXIT_OK, STOPPED_BY_FMU: EXIT_STOPPED_BY_FMU,
+    return {COMPLETED: EXIT_OK, TERMINATED: EXIT_OK, STOPPED_BY_FMU: EXIT_STOPPED_BY_FMU,
             STOPPED_BY_OBSERVER: EXIT_STOPPED_BY_OBSERVER}[outcome.status]
 
 
