@@ -1,14 +1,21 @@
-"""Master algorithms: the order in which FMUs step and what values their inputs see.
+"""Master algorithms: the order in which FMUs step, what values their inputs see, and which
+of them take part in a base step.
 
 Both use the same instance protocol (`Stepper`): ``set_inputs(values)`` copies the
 connected outputs (linear transformation applied) from the value vector into the FMU,
-``do_step(t, T)`` steps it, ``read(values)`` copies its recorded variables back.
+``do_step(t, h)`` steps it, ``read(values)`` copies its recorded variables back, and
+``hold(values)`` is its part in a base step it does not take (its outputs held; what its
+readers see later, a delay line, moves on).
 
 * GaussSeidel: instances step one after the other in `order`, each reading its inputs
   from the latest values, so that an FMU stepped earlier in the same step passes on what it
   computed for [t_k, t_k+1) without delay.
 * Jacobi: every instance steps on the values of the last exchange (one sample of delay on
   every connection), then all are read; its initial exchange is one Jacobi pass per instance.
+
+Multi-rate stepping is the algorithm's, as libcosim's decimation factor is: an instance of
+rate M takes part in every M-th base step (`BaseStep.due`), over M base steps
+(`BaseStep.span`, fewer at the end of the run), and holds its outputs in between.
 """
 from __future__ import annotations
 
@@ -24,12 +31,33 @@ if TYPE_CHECKING:
 
 class Stepper(Protocol):
     name: str
+    rate: int  # it takes part in every rate-th base step
 
     def set_inputs(self, values: np.ndarray) -> None: ...
 
     def do_step(self, time: float, step_size: float) -> None: ...
 
     def read(self, values: np.ndarray) -> None: ...
+
+    def hold(self, values: np.ndarray) -> None: ...
+
+
+@dataclass(frozen=True)
+class BaseStep:
+    """Base step k of a run of `steps`: from `time` over `step_size` (s)."""
+
+    k: int
+    steps: int
+    time: float
+    step_size: float
+
+    def due(self, instance: Stepper) -> bool:
+        """Whether `instance` takes part in this base step (every rate-th one)."""
+        return self.k % instance.rate == 0
+
+    def span(self, instance: Stepper) -> float:
+        """The step (s) a due `instance` takes: its rate's base steps, fewer at the run's end."""
+        return self.step_size if instance.rate == 1 else min(instance.rate, self.steps - self.k) * self.step_size
 
 
 @dataclass(frozen=True)
@@ -64,9 +92,8 @@ class Algorithm(ABC):
         """The stepping order of the instances; raises AlgebraicLoopError where it cannot run."""
 
     @abstractmethod
-    def step(self, instances: Sequence[Stepper], time: float, step_size: float,
-             values: np.ndarray) -> None:
-        """Take the step from `time` to `time + step_size` (s), leaving the new values."""
+    def step(self, instances: Sequence[Stepper], base: BaseStep, values: np.ndarray) -> None:
+        """Take the base step `base` with the instances due in it, leaving the new values."""
 
     def initial_exchange(self, instances: Sequence[Stepper], values: np.ndarray) -> None:
         """In initialization mode: pass outputs on in stepping order."""
@@ -81,11 +108,14 @@ class GaussSeidel(Algorithm):
     def order(self, names, edges):
         return dependency_order(names, edges)
 
-    def step(self, instances, time, step_size, values):
+    def step(self, instances, base, values):
         for instance in instances:
-            instance.set_inputs(values)
-            instance.do_step(time, step_size)
-            instance.read(values)
+            if base.due(instance):
+                instance.set_inputs(values)
+                instance.do_step(base.time, base.span(instance))
+                instance.read(values)
+            else:
+                instance.hold(values)
 
 
 class Jacobi(Algorithm):
@@ -94,13 +124,17 @@ class Jacobi(Algorithm):
     def order(self, names, edges):
         return tuple(names)
 
-    def step(self, instances, time, step_size, values):
-        for instance in instances:
+    def step(self, instances, base, values):
+        due = [instance for instance in instances if base.due(instance)]
+        for instance in due:
             instance.set_inputs(values)
+        for instance in due:
+            instance.do_step(base.time, base.span(instance))
         for instance in instances:
-            instance.do_step(time, step_size)
-        for instance in instances:
-            instance.read(values)
+            if base.due(instance):
+                instance.read(values)
+            else:
+                instance.hold(values)
 
     def initial_exchange(self, instances, values):
         """In initialization mode: as many Jacobi passes (every input set from the last values,

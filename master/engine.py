@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from fmpy.fmi1 import FMICallException
 
-from .algorithms import Algorithm, algorithm_named
+from .algorithms import Algorithm, BaseStep, algorithm_named
 from .errors import FmuStatusError
 from .fmi import STATUS_LABELS, Exchange, FmuLog, open_binary, shared_fmu_log
 from .fmus import Variable
@@ -46,19 +46,19 @@ class Instance:
     """One FMU instance, with precomputed value-reference arrays for the exchange and the
     wall time (ns) spent inside its FMI calls.
 
-    Coupling (plan.experiment): with rate M it takes part in every M-th base step only (inputs
-    set, doStep over M base steps, outputs read; in between its outputs are held); with delay
-    D its readers see, in the value vector's delayed slots (DELAYED), the outputs it had D
-    base steps earlier (a FIFO primed with the initial outputs)."""
+    Coupling (plan.experiment): its `rate` M tells the algorithm to step it every M-th base step
+    only (master.algorithms.BaseStep: inputs set, doStep over M base steps, outputs read; in
+    between its outputs are held); with delay D its readers see, in the value vector's delayed
+    slots (DELAYED), the outputs it had D base steps earlier (a FIFO primed with the initial
+    outputs, moved on at every base step: `read`, or `hold` when it does not step)."""
 
     def __init__(self, name: str, plan: RunPlan, slot_of: dict[str, int], log: FmuLog):
         fmu = plan.fmus[name]
         self.name, self._log, self.fmu_ns = name, log, 0
         self.state = "created"  # created, instantiated, failed, fatal, terminated
         self.time = plan.experiment.start_time
-        self._rate = plan.experiment.rates.get(name, 1)
+        self.rate = plan.experiment.rates.get(name, 1)  # the algorithm steps it every rate-th base step
         self._delay = plan.experiment.delays.get(name, 0)
-        self._due, self._macro_step = True, plan.experiment.step_size
         feeding = sorted({c.connection.start for c in plan.couplings if c.connection.start_element == name})
         self._feeding = np.array([slot_of[v] for v in feeding], dtype=np.intp)
         self._delayed = np.array([slot_of.get(DELAYED + v, -1) for v in feeding], dtype=np.intp)
@@ -108,44 +108,33 @@ class Instance:
             self.fmu_ns += clock.perf_counter_ns() - started
 
     # ------------------------------------------------------------------ coupling
-    @property
-    def is_multirate(self) -> bool:
-        """Whether it steps at another rate than the base step."""
-        return self._rate > 1
-
     def prime(self, values: np.ndarray) -> None:
         """After initialization: the delay line starts full of the initial outputs."""
         if self._delay:
             self._fifo = deque(values[self._feeding].copy() for _ in range(self._delay))
             values[self._delayed] = values[self._feeding]
 
-    def plan_step(self, k: int, steps: int, step_size: float) -> None:
-        """Before base step k of `steps` (step_size s): whether this instance steps, and over
-        how long (M base steps, fewer at the end of the run)."""
-        self._due = k % self._rate == 0
-        if self._due:
-            self._macro_step = min(self._rate, steps - k) * step_size
-
     # ------------------------------------------------------------------ exchange (Stepper)
     def set_inputs(self, values: np.ndarray) -> None:
-        if self._due:
-            for inputs in self._inputs:
-                inputs.take(values)
-                self._call(self._binary.set, inputs.exchange)
+        for inputs in self._inputs:
+            inputs.take(values)
+            self._call(self._binary.set, inputs.exchange)
 
     def do_step(self, time: float, step_size: float) -> None:
-        """doStep from `time` over the base `step_size` (s), or over M base steps with rate M
-        (plan_step); nothing on the base steps in between."""
-        if self._due:
-            self.time = time
-            self.ended_at = self._call(self._binary.do_step, time,
-                                       self._macro_step if self._rate > 1 else step_size)
+        """doStep from `time` over `step_size` (s): the base step, or the algorithm's span of
+        it for an instance of another rate."""
+        self.time = time
+        self.ended_at = self._call(self._binary.do_step, time, step_size)
 
     def read(self, values: np.ndarray) -> None:
-        if self._due:
-            for exchange, slots in self._reads:
-                self._call(self._binary.get, exchange)
-                values[slots] = exchange.values
+        for exchange, slots in self._reads:
+            self._call(self._binary.get, exchange)
+            values[slots] = exchange.values
+        self.hold(values)
+
+    def hold(self, values: np.ndarray) -> None:
+        """The end of a base step for its readers: the delay line moves on by one (the outputs
+        of D base steps ago into the delayed slots); an instance without delay has nothing to do."""
         if self._fifo is not None:
             self._fifo.append(values[self._feeding].copy())
             values[self._delayed] = self._fifo.popleft()
@@ -313,15 +302,12 @@ def _simulate(plan: RunPlan, algorithm: Algorithm, instances: list[Instance], va
     reason = _notify(observers, experiment.start_time, values)
     loop_started, fmu_ns_before = clock.perf_counter(), sum(i.fmu_ns for i in instances)
     try:
-        coupled = [i for i in instances if i.is_multirate]
         for k in range(experiment.steps):
             if received:
                 return INTERRUPTED, _interrupted_message(received[0], progress.time)
             if reason:
                 return STOPPED_BY_OBSERVER, reason
-            for instance in coupled:
-                instance.plan_step(k, experiment.steps, experiment.step_size)
-            algorithm.step(instances, experiment.time(k), experiment.step_size, values)
+            algorithm.step(instances, BaseStep(k, experiment.steps, experiment.time(k), experiment.step_size), values)
             ending = [instance for instance in instances if instance.ended_at is not None]
             if ending:
                 return _ended(ending, k, experiment.time(k), experiment.time(k + 1), observers, values, progress)
