@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -19,9 +20,12 @@ STEPS = 20_000  # 40 s of busy steps: far longer than any test waits
 
 def start_run(kit, fmu_dir, folder: Path) -> tuple[subprocess.Popen, Path]:
     scenario = (kit.Scenario(stop=STEPS * 0.01, step=0.01).add("busy", "MtBusy")).write(folder / "s", fmu_dir)
-    out = folder / "out"
+    out, temporary = folder / "out", folder / "tmp"
+    temporary.mkdir()
+    # its temporary folder in the test's: a run killed by SIGKILL cannot remove its own
     process = subprocess.Popen([sys.executable, "-m", "master", "run", str(scenario), "--out", str(out),
-                                "--quiet"], cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                "--quiet"], cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "TMPDIR": str(temporary)})
     return process, out
 
 
