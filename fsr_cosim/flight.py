@@ -152,17 +152,21 @@ def draw_edges(study: Study, runs: Sequence[tuple[str, Path, object]], path: Pat
 
 
 # ---------------------------------------------------------------------- the Monte Carlo of the schemes
-#: the flight engineer's uncertainty: arms 20 % softer to 3 times stiffer, payload 1-4 kg, one
-#: sample of computation delay on both controllers or none, target noise up to 1e-3 (m, rad)
-MONTE_CARLO_SAMPLES = ("plant.EI1+plant.EI2=uniform:8000:30000", "plant.m3=uniform:1:4",
-                       "delay:tracker+delay:lqr=choice:0,1", "target.noise_std=uniform:0:0.001")
-#: (folder, scenario, what) of each scheme run on the same draws
-SCHEMES = (("paper_scheme", SCENARIO, "the paper's final scheme (docking_case2)"),
-           ("flight_variant", "docking_flight", "the flight variant (docking_flight)"))
+#: one sample of computation delay on both controllers or none; the flight variant is told
+#: the delay it gets (docs/flight-variant.md), drawn with the same value
+DELAY = "delay:tracker+delay:lqr"
+DECLARED_DELAY = f"{DELAY}+tracker.delay_compensation+tracker.command_lead+lqr.delay_samples"
+#: the flight engineer's uncertainty: arms 20 % softer to 3 times stiffer, payload 1-4 kg, the
+#: delay, target noise up to 1e-3 (m, rad); {delay} is the scheme's delay key
+MONTE_CARLO_SAMPLES = ("plant.EI1+plant.EI2=uniform:8000:30000", "plant.m3=uniform:1:4", "{delay}=choice:0,1",
+                       "target.noise_std=uniform:0:0.001")
+#: (folder, scenario, what, delay key) of each scheme, run on the same draws
+SCHEMES = (("paper_scheme", SCENARIO, "the paper's final scheme (docking_case2)", DELAY),
+           ("flight_variant", "docking_flight", "the flight variant (docking_flight)", DECLARED_DELAY))
 MONTE_CARLO_RUNS, MONTE_CARLO_SEED = 200, 1
 MONTE_CARLO = "monte_carlo"
 #: how the failures are broken down: (label, key, the draws that fall on the first side)
-FAILURE_SPLITS = (("delay", "delay:tracker+delay:lqr", lambda v: v == 0, "none", "one sample"),
+FAILURE_SPLITS = (("delay", DELAY, lambda v: v == 0, "none", "one sample"),
                   ("arms", "plant.EI1+plant.EI2", lambda v: v < 1e4, "softer than designed", "stiffer"),
                   ("payload", "plant.m3", lambda v: v < 2.0, "below 2 kg", "2 kg or more"),
                   ("noise", "target.noise_std", lambda v: v < 5e-4, "below 5e-4", "5e-4 or more"))
@@ -172,9 +176,9 @@ def run_monte_carlo(ssp: Path, out: Path, workers: int, progress: bool = False,
                     runs: int = MONTE_CARLO_RUNS, seed: int = MONTE_CARLO_SEED) -> None:
     """Each scheme of SCHEMES on the same `runs` draws of MONTE_CARLO_SAMPLES into
     out/monte_carlo/<scheme>, on one local Dask cluster of `workers`."""
-    samples = [parse_sample(text) for text in MONTE_CARLO_SAMPLES]
     with dask_client(workers, None) as client:
-        for folder, scenario, _ in SCHEMES:
+        for folder, scenario, _, delay_key in SCHEMES:
+            samples = [parse_sample(text.format(delay=delay_key)) for text in MONTE_CARLO_SAMPLES]
             monte_carlo_on(client, RunRequest(ssp / f"{scenario}.ssp"), samples, runs, seed,
                            out / MONTE_CARLO / folder, progress)
 
@@ -185,13 +189,14 @@ def monte_carlo_table(out: Path) -> str:
     header = ["scheme", "runs", "docked", "P(dock) [95 % interval]",
               *(f"{label}: {first} / {second}" for label, _, _, first, second in FAILURE_SPLITS)]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for folder, _, what in SCHEMES:
+    for folder, _, what, delay_key in SCHEMES:
         document = read_study(out / MONTE_CARLO, folder)
         if document is None:
             lines.append(f"| {what} | (not run) |" + " |" * (len(header) - 2))
             continue
         low, high = document["docking_probability_interval"]
-        runs = [(line["values"], line["runs"][0]["docked"]) for line in document["lines"]]
+        runs = [({DELAY if key == delay_key else key: value for key, value in line["values"].items()},
+                 line["runs"][0]["docked"]) for line in document["lines"]]
         splits = [_split_rates(runs, key, first_side) for _, key, first_side, _, _ in FAILURE_SPLITS]
         lines.append(f"| {what} | {document['runs']} | {document['docked']} | "
                      f"{document['docking_probability']:.3f} [{low:.3f}, {high:.3f}] | " + " | ".join(splits) + " |")
@@ -209,7 +214,7 @@ def _split_rates(runs, key: str, first_side) -> str:
 
 def monte_carlo_figures(out: Path) -> dict[str, Path]:
     """{scheme folder: its sweep.png (the draws, docked and failed)} of the schemes run."""
-    return {folder: out / MONTE_CARLO / folder / SWEEP_PNG for folder, _, _ in SCHEMES
+    return {folder: out / MONTE_CARLO / folder / SWEEP_PNG for folder, _, _, _ in SCHEMES
             if (out / MONTE_CARLO / folder / SWEEP_PNG).is_file()}
 
 

@@ -65,7 +65,7 @@ def test_the_monte_carlo_table_counts_each_scheme_and_splits_its_failures(tmp_pa
               for d, ei, m3, n in ((0, 9000.0, 1.5, 1e-4), (1, 20000.0, 3.0, 8e-4), (0, 12000.0, 2.5, 6e-4),
                                    (1, 8500.0, 1.2, 2e-4))]
     docked = [True, False, True, False]
-    folder, _, what = SCHEMES[0]
+    folder, _, what, _ = SCHEMES[0]
     low, high = wilson_interval(2, 4)
     document = {"runs": 4, "docked": 2, "docking_probability": 0.5, "docking_probability_interval": [low, high],
                 "lines": [{"values": v, "runs": [{"docked": d}]} for v, d in zip(values, docked)]}
@@ -75,3 +75,14 @@ def test_the_monte_carlo_table_counts_each_scheme_and_splits_its_failures(tmp_pa
     row = next(line for line in table if line.startswith(f"| {what} |"))
     assert f"| 4 | 2 | 0.500 [{low:.3f}, {high:.3f}] | 2/2 / 0/2 | 1/2 / 1/2 | 1/2 / 1/2 | 1/2 / 1/2 |" in row
     assert f"| {SCHEMES[1][2]} | (not run) |" in "\n".join(table)
+
+
+def test_both_schemes_draw_the_same_values_and_the_flight_variant_is_told_its_delay():
+    from fsr_cosim.flight import DECLARED_DELAY, DELAY, MONTE_CARLO_SAMPLES, SCHEMES
+    from fsr_cosim.monte_carlo import draws, parse_sample
+    drawn = [draws([parse_sample(t.format(delay=key)) for t in MONTE_CARLO_SAMPLES], 50, 1)
+             for *_, key in SCHEMES]
+    paper, flight = ([list(d.values()) for d in scheme] for scheme in drawn)
+    assert paper == flight
+    assert SCHEMES[0][3] == DELAY and DECLARED_DELAY.startswith(DELAY + "+")
+    assert {"tracker.delay_compensation", "tracker.command_lead", "lqr.delay_samples"} <= set(DECLARED_DELAY.split("+"))
