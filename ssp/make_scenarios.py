@@ -35,8 +35,12 @@ def _vector(start: str, end: str, n: int, start_offset: int = 0, end_offset: int
     return [((se, f"{sv}[{i + start_offset}]"), (ee, f"{ev}[{i + end_offset}]")) for i in range(1, n + 1)]
 
 
-def closed_loop() -> list[tuple[tuple[str, str], tuple[str, str]]]:
-    """The connections of the paper's loop: target -> tracker -> lqr -> plant -> both."""
+def closed_loop(ahead: bool = False) -> list[tuple[tuple[str, str], tuple[str, str]]]:
+    """The connections of the paper's loop: target -> tracker -> lqr -> plant -> both. ahead:
+    the LQR reads the tracker's ahead command (u_r_ahead, F_ahead: the torques its moments
+    will meet, fsr.tracking.CommandSchedule) instead of u_r and F[5..6], all of F_ahead as F_r
+    (for its compensation = 3)."""
+    command, torque = ("u_r_ahead", "F_ahead") if ahead else ("u_r", "F")
     wires = []
     for name in ("yt", "ytd", "ytdd"):
         wires += _vector(f"target.{name}", f"tracker.{name}", 3)
@@ -51,15 +55,17 @@ def closed_loop() -> list[tuple[tuple[str, str], tuple[str, str]]]:
     for name in ("q", "qd"):
         wires += _vector(f"plant.{name}", f"lqr.{name}", 16)
     wires += _vector("plant.qdd", "lqr.qdd", 6)
-    wires += _vector("tracker.u_r", "lqr.u_r", 6)
-    wires += [(("tracker", "F[5]"), ("lqr", "M2")), (("tracker", "F[6]"), ("lqr", "M3"))]
+    wires += _vector(f"tracker.{command}", "lqr.u_r", 6)
+    wires += [(("tracker", f"{torque}[5]"), ("lqr", "M2")), (("tracker", f"{torque}[6]"), ("lqr", "M3"))]
+    if ahead:
+        wires += _vector("tracker.F_ahead", "lqr.F_r", 6)
     return wires
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """`components` in SSD order; the closed loop wires them when they are LOOP, else
-    `outputs` lists the (instance, output) connectors to declare."""
+    """`components` in SSD order; the closed loop wires them when they are LOOP (`ahead`: see
+    closed_loop), else `outputs` lists the (instance, output) connectors to declare."""
 
     name: str
     purpose: str
@@ -68,12 +74,24 @@ class Scenario:
     parameters: dict[str, dict[str, float | int]] = field(default_factory=dict)
     components: tuple[str, ...] = LOOP
     outputs: tuple[tuple[str, str], ...] = ()
+    ahead: bool = False
 
 
 # The paper's final scheme: modified tracker (Sec. IV, delta_i = 20, eps_sat = 0.02), LQR on
 # Eq. (64) with the Eq. (59) compensation. tip_acceleration = 0: see docs/findings.md.
 FINAL_TRACKER = {"algorithm": 2, "case": 2, "eps_sat": 0.02, "tip_acceleration": 0}
 FINAL_LQR = {"compensation": 2, "design_model": 1}
+
+# The flight variant (docs/flight-variant.md): the same laws made robust by FMU parameters.
+# The tracker's command every second sample (an LQR at half rate compensates one command over
+# its step), its band twice as wide (stable with that hold); the LQR designed on the softest
+# arm expected (EI 8000 N m^2) with the Eq. (62)-(63) model (no spurious eigenvalue at the
+# stiff-arm start), its Eq. (59) compensation formed from the acceleration the tracker's
+# command gives at the measured state, reading the tracker's ahead command. A host that
+# applies both controllers' outputs one sample late also sets FLIGHT_DELAY.
+FLIGHT_TRACKER = {**FINAL_TRACKER, "eps_sat": 0.04, "command_period": 2}
+FLIGHT_LQR = {**FINAL_LQR, "compensation": 3, "design_model": 2, "EI1": 8000.0, "EI2": 8000.0}
+FLIGHT_DELAY = {"tracker": {"delay_compensation": 1, "command_lead": 1}, "lqr": {"delay_samples": 1}}
 
 SCENARIOS = [
     Scenario("docking_case2", "the paper's final scheme, case 2 (Eq. 70)", step=1e-3,
@@ -89,6 +107,9 @@ SCENARIOS = [
              parameters={"tracker": FINAL_TRACKER, "lqr": {**FINAL_LQR, "compensation": 1}}),
     Scenario("no_vibration_control", "docking_case2 with the LQR disabled", step=1e-3,
              parameters={"tracker": FINAL_TRACKER, "lqr": {**FINAL_LQR, "enabled": 0}}),
+    Scenario("docking_flight", "the flight variant of docking_case2: robust to model error, delay and "
+             "a half-rate LQR by FMU parameters", step=1e-3,
+             parameters={"tracker": FLIGHT_TRACKER, "lqr": FLIGHT_LQR}, ahead=True),
     Scenario("free_vibration", "the plant alone, free of control, from Eq. (67): the arms vibrate, energy "
              "and momenta are conserved", step=1e-3, stop=1.0, components=("plant",),
              outputs=(("plant", "energy"),)),
@@ -106,7 +127,7 @@ def _parameter_set(values: dict[str, float | int]) -> str:
 
 
 def _system(scenario: Scenario) -> str:
-    wires = closed_loop() if scenario.components == LOOP else []
+    wires = closed_loop(scenario.ahead) if scenario.components == LOOP else []
     # {instance: {connector: kind}}: an output read by two connections is declared once
     connectors: dict[str, dict[str, str]] = {n: {} for n in scenario.components}
     for (se, sv), (ee, ev) in wires:

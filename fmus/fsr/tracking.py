@@ -31,6 +31,11 @@ Algorithm 2, Sec. IV (Eqs. 36-48): V_i = z_i^2 / 2, and u_r solves J_r u_r = s (
     J_r[:, (0, 1, 5)] is unit upper triangular (Eq. 32a), so u_r1, u_r2, u_r6 follow by
     back substitution (Eq. 48 when the prescribed part is zero).
 
+Beyond the paper, `ScheduledLaw` (docs/flight-variant.md): a host that applies the commands
+D samples late (the law predicts over them, `predicted`), commands computed L samples
+before they go out on F (and sent at once to the LQR, so that its moments, late by L, meet
+the torques they compensate), and a new command only every P-th sample.
+
 Decay rates (ERRATA 7 and 13): sigma = ln(V(0)/eps) / t_s and alpha_i = ln(V_i(0)/eps) / t_s,
 fixed at the first sample. Floor: when V(0) <= e eps (the channel starts within, or within a
 factor e = 2.718 of, the eps neighbourhood) the rate is 1 / t_s, the value for V(0) = e eps,
@@ -39,6 +44,7 @@ so every channel keeps a positive designed decay rate.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -265,3 +271,73 @@ class TrackingLaw:
         if self.rates is None:
             self.rates = self.initial_rates(self.errors(m)[2])
         return self.command(t, m, self.rates)
+
+
+#: the longest delay, lead or period a CommandSchedule accepts [samples]
+MAX_SCHEDULE = 10
+
+
+@dataclass(frozen=True)
+class CommandSchedule:
+    """When the tracker's commands are computed and when the plant gets them [samples].
+
+    delay D: the host applies F D samples after the tracker outputs it (computation delay;
+    the tracker FMU's delay_compensation). lead L: each command goes out on F L samples
+    after it is computed, and at once as the `ahead` command, which the LQR reads: with the
+    LQR's moments reaching the plant L samples after the tracker's ahead command reaches
+    the LQR, the Eq. (59) compensation and the joint torques act over the same samples.
+    period P: a new command at the samples k with k % P == 0, held over the P samples (an
+    LQR stepping every P-th sample then compensates one command over its whole step).
+    The law runs on the measurement predicted over the D + L commands in flight
+    (`predicted`), at the sample time t_k + (D + L) T. (0, 0, 1): the paper's tracker.
+    """
+
+    delay: int = 0
+    lead: int = 0
+    period: int = 1
+
+    def __post_init__(self):
+        for name, low in (("delay", 0), ("lead", 0), ("period", 1)):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and low <= value <= MAX_SCHEDULE):
+                raise TrackerParameterError(
+                    f"{name} = {value!r}: must be an integer in [{low}, {MAX_SCHEDULE}] (samples)")
+
+    @property
+    def horizon(self) -> int:
+        """D + L: the samples between a measurement and the plant's use of its command."""
+        return self.delay + self.lead
+
+
+def zero_command() -> Command:
+    """The outputs before a first command: all zero."""
+    zero3 = np.zeros(3)
+    return Command(np.zeros(N_RIGID), np.zeros(N_RIGID), zero3, zero3, zero3, 0.0, zero3)
+
+
+class ScheduledLaw:
+    """A TrackingLaw on a CommandSchedule (see there), sample by sample."""
+
+    def __init__(self, law: TrackingLaw, schedule: CommandSchedule):
+        self.law, self.schedule = law, schedule
+        #: u_r (6,) the plant applies over the next D + L samples, oldest first
+        self.in_flight = deque(np.zeros(N_RIGID) for _ in range(schedule.horizon))
+        #: commands computed and not yet on F, oldest first
+        self.pending = deque(zero_command() for _ in range(schedule.lead))
+        self.held: Command | None = None
+
+    def step(self, t: float, T: float, m: Measurement) -> tuple[Command, Command]:
+        """(the command on F, the ahead command) of the sample at t_k = t [s] (k = t / T
+        rounded, T [s] the period) from the measurement m sampled there."""
+        if self.held is None or round(t / T) % self.schedule.period == 0:
+            if self.in_flight:
+                m = predicted(m, self.in_flight, T)
+            self.held = self.law.step(t + len(self.in_flight) * T, m)
+        ahead = self.held
+        if self.in_flight:
+            self.in_flight.popleft()
+            self.in_flight.append(ahead.u_r.copy())
+        if not self.pending:
+            return ahead, ahead
+        self.pending.append(ahead)
+        return self.pending.popleft(), ahead

@@ -19,6 +19,17 @@ x(k) = [xi1, xi2, xi1', xi2'] (20,) [1, 1/s]:
    (Eqs. 16, A7-A8): the tracker's joint torques M2, M3 already load the elastic rows
    with -Phi_i'(L_i) M_{i+1}, so the moments supply the rest of Q_e = Q_er + Q_ee.
 
+Beyond the paper (delay_samples = D > 0, docs/flight-variant.md): the moments reach the
+plant D samples after they are computed, so the plant applies Q_ee(k - D) over
+[t_k, t_k+1). The LQR is then the optimal one of the delay-augmented pair (`augmented_pair`,
+state [x(k), Q_ee(k-D), .., Q_ee(k-1)]), whose gain is the undelayed gain acting on the
+state predicted D samples ahead over the forces in flight (`predictor_gain`): Q_ee(k) =
+-Kgain xhat(k+D). compensation = 3 forms Eq. (59) with the rigid acceleration that the
+tracker's command F_r (6,) gives at the measured rigid state on the design model (Eq. 21,
+`realised_acceleration`) instead of its u_r: the two agree when the command was computed at
+that state, and differ when the tracker computed it on a predicted one (a late tracker).
+Both options run on the numpy path (the compiled kernel has neither).
+
 The Riccati equation is solved by Newton's method (Hewer's iteration, in residual form)
 started from the polynomial extrapolation of the last solutions Newton produced; every
 solution is checked: its relative residual ||Res(Khat)||_F / ||Khat||_F of Eq. (57) must
@@ -37,6 +48,7 @@ scipy instead. This module stays the reference and the fallback.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -69,9 +81,15 @@ TRUNCATION_SHARE = 1e-2
 #: last two accepted solutions: 50 % and 100 %)
 EXTRAPOLATION_POINTS = 4
 
+#: the longest computation delay the delay-augmented design accepts [samples]
+MAX_DELAY = 10
+
 DESIGN_MODELS = {0: "Eq. (51): M_e, C_e, K_e", 1: "Eq. (64): M_e*, C_e, K_e",
                  2: "Eqs. (62)-(63): M_e*, C_e*, K_e*"}
-COMPENSATIONS = {0: "none", 1: "Eq. (50) with qdd_r(k-1)", 2: "Eq. (59) with u_r(k)"}
+COMPENSATIONS = {0: "none", 1: "Eq. (50) with qdd_r(k-1)", 2: "Eq. (59) with u_r(k)",
+                 3: "Eq. (59) with the acceleration F_r(k) gives, M_r^-1 (G_r F_r - C_r qd_r)"}
+#: the options the compiled kernel does not compute (they run on the numpy path)
+NUMPY_COMPENSATIONS = (3,)
 STATE_SOURCES = {0: "sensor readings w, w' through Eq. (11)", 1: "q, qd"}
 
 _dgesv, _dgeev, _dpotrf = (scipy.linalg.lapack.dgesv, scipy.linalg.lapack.dgeev,
@@ -98,7 +116,8 @@ class LqrSettings:
     Q (Eq. 72, ERRATA 19) on xi1, xi2 [1/m^2-like, per modal coordinate] and their rates.
     r_weight: R = r_weight I (10, 10). gain_update_period [s]: the gain is recomputed at
     the first sample and then whenever this much time has passed (0: every sample).
-    state_source: see STATE_SOURCES.
+    state_source: see STATE_SOURCES. delay_samples: D >= 0, the samples after which the
+    host applies the moments (computation delay); the gain is the delay-augmented one.
     """
 
     enabled: int = 1
@@ -111,6 +130,7 @@ class LqrSettings:
     r_weight: float = 1.0
     gain_update_period: float = 0.0
     state_source: int = 0
+    delay_samples: int = 0
 
     def __post_init__(self):
         for name, allowed in (("enabled", (0, 1)), ("compensation", COMPENSATIONS),
@@ -126,6 +146,9 @@ class LqrSettings:
         if not (np.isfinite(self.gain_update_period) and self.gain_update_period >= 0):
             raise LqrParameterError(
                 f"gain_update_period = {self.gain_update_period!r} s: must be finite and >= 0")
+        if not (isinstance(self.delay_samples, int) and 0 <= self.delay_samples <= MAX_DELAY):
+            raise LqrParameterError(f"delay_samples = {self.delay_samples!r}: must be an integer "
+                                    f"in [0, {MAX_DELAY}] (samples)")
 
     def weights(self) -> tuple[np.ndarray, np.ndarray]:
         """Q (20, 20) and R (10, 10) of Eqs. (55), (72)."""
@@ -168,17 +191,69 @@ def zero_order_hold(A, B, T: float):
     return E[:n, :n], E[:n, n:]
 
 
+def augmented_pair(Ahat, Bhat, D: int):
+    """The sampled pair with the input D samples late, x(k+1) = Ahat x(k) + Bhat u(k-D):
+    state z = [x(k), u(k-D), .., u(k-1)] (20 + 10 D,), z(k+1) = Aaug z(k) + Baug u(k),
+    Aaug (20 + 10 D, 20 + 10 D), Baug (20 + 10 D, 10). D = 0 gives (Ahat, Bhat)."""
+    n, m = Bhat.shape
+    size = n + m * D
+    Aaug, Baug = np.zeros((size, size)), np.zeros((size, m))
+    Aaug[:n, :n] = Ahat
+    if D == 0:
+        Baug[:n] = Bhat
+        return Aaug, Baug
+    Aaug[:n, n:n + m] = Bhat
+    Aaug[n:size - m, n + m:] = np.eye(m * (D - 1))  # the forces in flight move up the line
+    Baug[size - m:] = np.eye(m)
+    return Aaug, Baug
+
+
+def prediction_maps(Ahat, Bhat, D: int) -> list[np.ndarray]:
+    """[Phi_0, .., Phi_D], Phi_i (20, 20 + 10 D) the map from z(k) of `augmented_pair` to
+    the state x(k+i) that the forces in flight fix (i <= D): Phi_0 = [I, 0],
+    Phi_(i+1) = Ahat Phi_i + Bhat [the (i+1)-th force in flight]."""
+    n, m = Bhat.shape
+    maps = [np.eye(n, n + m * D)]
+    for i in range(D):
+        step = Ahat @ maps[-1]
+        step[:, n + m * i:n + m * (i + 1)] += Bhat
+        maps.append(step)
+    return maps
+
+
+def predictor_gain(gain, Ahat, Bhat, D: int):
+    """Kaug = Kgain Phi_D (10, 20 + 10 D) (`prediction_maps`): u(k) = -Kaug z(k) =
+    -Kgain xhat(k+D), xhat(k+D) = Ahat^D x(k) + sum_i Ahat^(D-1-i) Bhat u(k-D+i), the
+    state when u(k) takes effect. The optimal gain of `augmented_pair` for the weights
+    Qaug = diag(Q, 0), R (see `augmented_riccati_solution`)."""
+    return gain @ prediction_maps(Ahat, Bhat, D)[-1]
+
+
+def augmented_riccati_solution(Khat, Q, Ahat, Bhat, D: int):
+    """The solution (20 + 10 D, 20 + 10 D) of Eq. (57) for `augmented_pair` with
+    Qaug = diag(Q, 0), from the undelayed one Khat: the forces in flight fix x(k..k+D),
+    costing sum_(i<D) x(k+i)^T Q x(k+i), and from x(k+D) on the cost is the undelayed
+    problem's, xhat^T Khat xhat: Kaug_hat = sum_(i<D) Phi_i^T Q Phi_i + Phi_D^T Khat Phi_D.
+    Its gain (Eq. 56) is `predictor_gain`: u(k) moves only x(k+D+1) on."""
+    maps = prediction_maps(Ahat, Bhat, D)
+    solution = maps[-1].T @ Khat @ maps[-1]
+    for Phi in maps[:-1]:
+        solution += Phi.T @ Q @ Phi
+    return solution
+
+
 # ---------------------------------------------------------------------------- Riccati, gain
 def riccati_residual(AB, Q, R, Khat):
     """Res = Ahat^T Khat Ahat - Khat - Ahat^T Khat Bhat (R + Bhat^T Khat Bhat)^-1 Bhat^T Khat
     Ahat + Q of Eq. (57) (20, 20), with the gain (10, 20) of Eq. (56) at this Khat, for
-    AB = [Ahat Bhat] (20, 30). The three products X^T Khat Y (X, Y = Ahat, Bhat) are the
-    blocks of one AB^T Khat AB."""
+    AB = [Ahat Bhat] (20, 30) (or an augmented pair's, `augmented_pair`). The three products
+    X^T Khat Y (X, Y = Ahat, Bhat) are the blocks of one AB^T Khat AB."""
+    n = Khat.shape[0]  # 20, or the size of an augmented pair
     W = AB.T @ (Khat @ AB)
-    _, _, gain, info = _dgesv(R + W[N_X:, N_X:], W[N_X:, :N_X])
+    _, _, gain, info = _dgesv(R + W[n:, n:], W[n:, :n])
     if info != 0:
         raise np.linalg.LinAlgError(f"R + Bhat^T Khat Bhat is singular (dgesv info {info})")
-    residual = W[:N_X, :N_X] - Khat - W[:N_X, N_X:] @ gain + Q
+    residual = W[:n, :n] - Khat - W[:n, n:] @ gain + Q
     return 0.5 * (residual + residual.T), gain
 
 
@@ -423,10 +498,20 @@ class VibrationController:
             compensation=settings.compensation, state_source=settings.state_source,
             tolerance=RICCATI_TOLERANCE, truncation_share=TRUNCATION_SHARE, newton_steps=NEWTON_STEPS,
             doubling_steps=DOUBLING_STEPS, extrapolation_points=EXTRAPOLATION_POINTS, folder=kernel_folder,
-        ) if native and settings.enabled else None
+        ) if native and settings.enabled and self.kernel_computes(settings) else None
+        self._G_r = robot.G[:N_RIGID, :N_RIGID]
+        #: Q_ee (10,) of the last delay_samples samples, oldest first: the forces in flight
+        self._in_flight = deque(np.zeros(N_E) for _ in range(settings.delay_samples))
+        self._feedback: np.ndarray | None = None  # Kgain, or predictor_gain's Kaug
         self._gain_time: float | None = None
         self._solution: RiccatiSolution | None = None  # of the gain in use
         self._bound: lqr_native.Port | None = None  # see bind
+        self._bound_F_r: np.ndarray | None = None
+
+    @staticmethod
+    def kernel_computes(settings: LqrSettings) -> bool:
+        """Whether the compiled kernel computes these settings (no delay, compensation 0-2)."""
+        return not settings.delay_samples and settings.compensation not in NUMPY_COMPENSATIONS
 
     def elastic_state(self, q, qd, w1, w2, w1d, w2d) -> np.ndarray:
         """x (20,) from q, qd (16,) or from the sensors, per settings.state_source."""
@@ -444,13 +529,35 @@ class VibrationController:
         A, B = state_space(*design_matrices(blocks, self.settings.design_model))
         Ahat, Bhat = zero_order_hold(A, B, T)
         self._solution = self.riccati.solve(Ahat, Bhat, t)
+        D = self.settings.delay_samples
+        self._feedback = predictor_gain(self._solution.gain, Ahat, Bhat, D) if D else self._solution.gain
         self._gain_time = t
 
-    def compensation(self, blocks: Partition, qdd_r, u_r) -> np.ndarray:
-        """Q_er (10,) [N, N m]: 0, Eq. (50) with qdd_r (6,) or Eq. (59) with u_r (6,)."""
-        if self.settings.compensation == 0:
+    def feedback(self, x) -> np.ndarray:
+        """Q_ee (10,) = -Kgain x, or with delay_samples = D, -Kaug [x, forces in flight]
+        (`predictor_gain`); the new force joins the forces in flight."""
+        if not self._in_flight:
+            return -self._feedback @ x
+        Q_ee = -self._feedback @ np.concatenate([x, *self._in_flight])
+        self._in_flight.popleft()
+        self._in_flight.append(Q_ee)
+        return Q_ee
+
+    def realised_acceleration(self, blocks: Partition, F_r) -> np.ndarray:
+        """qdd_r (6,) [m/s^2, rad/s^2] that the rigid command F_r (6,) [N, N m] gives at the
+        rigid state of `blocks` on the design model, Eq. (21) at xi = 0:
+        M_r qdd_r + C_r qd_r = G_r F_r."""
+        return np.linalg.solve(blocks.M_r, self._G_r @ F_r - blocks.Cqd_r)
+
+    def compensation(self, blocks: Partition, qdd_r, u_r, F_r=None) -> np.ndarray:
+        """Q_er (10,) [N, N m]: 0, Eq. (50) with qdd_r (6,), Eq. (59) with u_r (6,), or with
+        the acceleration the command F_r (6,) realises (compensation 3)."""
+        choice = self.settings.compensation
+        if choice == 0:
             return np.zeros(N_E)
-        return blocks.d_r(qdd_r if self.settings.compensation == 1 else u_r)
+        if choice == 3:
+            return blocks.d_r(self.realised_acceleration(blocks, F_r))
+        return blocks.d_r(qdd_r if choice == 1 else u_r)
 
     def design_acceleration(self, qdd_r, u_r):
         """The rigid acceleration of K_M, K_M^e in the design model: the one the compensation
@@ -458,10 +565,13 @@ class VibrationController:
         return qdd_r if self.settings.compensation == 1 else u_r
 
     def step(self, t: float, T: float, q, qd, qdd_r, u_r, M_joint,
-             w1=None, w2=None, w1d=None, w2d=None) -> LqrOutput:
+             w1=None, w2=None, w1d=None, w2d=None, F_r=None) -> LqrOutput:
         """One sample at t_k = t [s] with period T [s]. q, qd (16,) (the rigid state always,
         xi when state_source = 1), qdd_r (6,) the last measured rigid acceleration, u_r (6,)
-        the tracker's command, M_joint = [M2, M3] [N m], w1, w2, w1d, w2d (5,) the sensors."""
+        the tracker's command, M_joint = [M2, M3] [N m], w1, w2, w1d, w2d (5,) the sensors,
+        F_r (6,) [N, N m] the tracker's rigid command (read by compensation 3 only)."""
+        if self.settings.compensation == 3 and F_r is None:
+            raise LqrParameterError("compensation = 3 needs the tracker's command F_r")
         if not self.settings.enabled:
             zero = np.zeros(N_E)
             return LqrOutput(zero, zero, zero, 0.0)
@@ -473,8 +583,8 @@ class VibrationController:
             if self.gain_due(t, T):
                 self.update_gain(blocks, T, t)
             x = self.elastic_state(q, qd, w1, w2, w1d, w2d)
-            Q_ee = -self._solution.gain @ x
-            Q_er = self.compensation(blocks, qdd_r, u_r)
+            Q_ee = self.feedback(x)
+            Q_er = self.compensation(blocks, qdd_r, u_r, F_r)
             tau = self.collocation.moments(Q_er + Q_ee, M_joint)
         if not np.all(np.isfinite(tau)):
             raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
@@ -486,12 +596,14 @@ class VibrationController:
         disabled)."""
         return self._solution
 
-    def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+    def bind(self, inputs: np.ndarray, outputs: np.ndarray, F_r: np.ndarray | None = None) -> None:
         """Let `step_bound` read its samples from inputs (66,) [w1, w2, w1d, w2d, q, qd, qdd_r,
         u_r, M2, M3] (fsr.lqr_native.INPUTS) and write [tau, Q_er, Q_ee] into outputs (30,):
         for a host whose variables lie so (the LQR FMU), the kernel reads and writes them in
-        place. Both float64, C-contiguous, alive while bound."""
+        place. Both float64, C-contiguous, alive while bound. F_r (6,): where the tracker's
+        rigid command lies (compensation 3)."""
         self._bound = lqr_native.Port(inputs, outputs)
+        self._bound_F_r = F_r
         if self.native is not None:
             self.native.bind(inputs, outputs)
 
@@ -504,7 +616,7 @@ class VibrationController:
         inputs, outputs = self._bound.inputs, self._bound.outputs
         w1, w2, w1d, w2d = inputs[0:5], inputs[5:10], inputs[10:15], inputs[15:20]
         out = self.step(t, T, inputs[20:36], inputs[36:52], inputs[52:58], inputs[58:64],
-                        inputs[64:66], w1, w2, w1d, w2d)
+                        inputs[64:66], w1, w2, w1d, w2d, self._bound_F_r)
         outputs[:N_E], outputs[N_E:2 * N_E], outputs[2 * N_E:] = out.tau, out.Q_er, out.Q_ee
 
     def _native_step(self, t, T, q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d) -> LqrOutput:

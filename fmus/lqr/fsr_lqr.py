@@ -16,7 +16,7 @@ tracker): they load the elastic coordinates with -Phi_i'(L_i) M_{i+1}, which tau
 from pythonfmu import Fmi2Causality
 
 from fsr.fmi_support import ArraySlave
-from fsr.vibration import (COMPENSATIONS, DESIGN_MODELS, STATE_SOURCES, LqrSettings,
+from fsr.vibration import (COMPENSATIONS, DESIGN_MODELS, MAX_DELAY, STATE_SOURCES, LqrSettings,
                            VibrationController)
 
 _IN, _OUT, _PAR = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
@@ -62,10 +62,16 @@ class Lqr(ArraySlave):
         self.riccati_residual = self.real_scalar(
             "riccati_residual", _OUT, "relative residual ||Res||_F/||Khat||_F of Eq. (57) "
             "for the gain in use (1); 0 when disabled")
+        self.F_r = self.real_vector("F_r", 6, _IN, "tracker's rigid commands Fx, Fy [N], M0..M3 "
+                                    "[N m], read by compensation = 3 only")
         self.integer_parameter("enabled", 1, "1 vibration control on, 0 zero moments")
         self.integer_parameter("compensation", 2, _choices(COMPENSATIONS))
         self.integer_parameter("design_model", 1, _choices(DESIGN_MODELS))
         self.integer_parameter("state_source", 0, _choices(STATE_SOURCES))
+        self.integer_parameter("delay_samples", 0, "D: the host applies the moments D samples "
+                               f"after they are computed (computation delay, 0..{MAX_DELAY} "
+                               "samples); the gain is the delay-augmented one, on the numpy path "
+                               "(0: the paper's LQR)")
         defaults = LqrSettings()
         self.weights = {}
         for name, text in (("q_weight_xi1", "xi1"), ("q_weight_xi2", "xi2"),
@@ -84,13 +90,15 @@ class Lqr(ArraySlave):
         return LqrSettings(
             enabled=self.enabled, compensation=self.compensation,
             design_model=self.design_model, state_source=self.state_source,
+            delay_samples=self.delay_samples,
             **{name: float(view[0]) for name, view in self.weights.items()})
 
     def initialise(self):
         robot = self.robot()
         self.controller = VibrationController(robot, self.settings())
         inputs, outputs = self._inputs_vr, self._outputs_vr  # views of ArraySlave's buffer
-        self.controller.bind(self._buffer[inputs:inputs + 66], self._buffer[outputs:outputs + 30])
+        self.controller.bind(self._buffer[inputs:inputs + 66], self._buffer[outputs:outputs + 30],
+                             self.F_r)
 
     def step(self, current_time, step_size):
         self.controller.step_bound(current_time, step_size)  # tau, Q_er, Q_ee in place

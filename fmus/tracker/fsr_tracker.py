@@ -9,16 +9,19 @@ doStep every output is zero.
 Delay compensation (`delay_compensation` = D > 0, for a tracker whose commands reach the
 plant D samples after they are computed): the law runs on the measurement carried forward
 over the D commands already sent (fsr.tracking.predicted) and at the sample time t_k + D T.
+Beyond it (fsr.tracking.CommandSchedule, docs/flight-variant.md): `command_lead` L puts each
+command on F L samples after it is computed, and at once on F_ahead, u_r_ahead (for the
+LQR), the law predicting over D + L; `command_period` P computes a new command every P-th
+sample and holds it between.
 """
-from collections import deque
-
 import numpy as np
 from pythonfmu import Fmi2Causality
 
 from fsr.filters import FirstOrderLowPass
 from fsr.fmi_support import ArraySlave
 from fsr.robot import N_RIGID
-from fsr.tracking import PAPER_DTHETA, Measurement, TrackerSettings, TrackingLaw, predicted
+from fsr.tracking import (MAX_SCHEDULE, PAPER_DTHETA, CommandSchedule, Measurement, ScheduledLaw,
+                          TrackerSettings, TrackingLaw)
 
 PARAMETER = Fmi2Causality.parameter
 INPUT = Fmi2Causality.input
@@ -61,7 +64,13 @@ class Tracker(ArraySlave):
             "tip_acceleration_tau", PARAMETER, "time constant of a first-order low-pass on the measured tip "
             "acceleration [s] (0: none); see fsr.filters", start=0.0)
         self.integer_parameter("delay_compensation", 0, "D: the commands reach the plant D samples "
-                               "after they are computed; the law predicts the state over them (0: none)")
+                               "after they are computed; the law predicts the state over them (0: none; "
+                               f"0..{MAX_SCHEDULE} samples)")
+        self.integer_parameter("command_lead", 0, "L: each command goes out on F, u_r L samples after "
+                               "it is computed and at once on F_ahead, u_r_ahead; the law predicts over "
+                               f"D + L (0: none; 0..{MAX_SCHEDULE} samples)")
+        self.integer_parameter("command_period", 1, "P: a new command at every P-th sample "
+                               f"(t / T a multiple of P), held between (1: every sample; 1..{MAX_SCHEDULE})")
         self.robot_parameters("design model")
         self.yt = self.real_vector("yt", 3, INPUT, "target pose x_t, y_t [m], theta_t [rad]")
         self.ytd = self.real_vector("ytd", 3, INPUT, "target rate [m/s, m/s, rad/s]")
@@ -75,6 +84,10 @@ class Tracker(ArraySlave):
                                   "M0..M3 [N m], F = G_r^-1 Q_r, Eq. (34)")
         self.u_r = self.real_vector("u_r", N_RIGID, OUTPUT, "commanded rigid accelerations u_r "
                                     "[m/s^2, rad/s^2], Eqs. (29)/(46)")
+        self.F_ahead = self.real_vector("F_ahead", N_RIGID, OUTPUT, "the command F will carry "
+                                        "command_lead samples from now [N, N m] (F when 0)")
+        self.u_r_ahead = self.real_vector("u_r_ahead", N_RIGID, OUTPUT, "the u_r of F_ahead "
+                                          "[m/s^2, rad/s^2] (u_r when command_lead = 0)")
         self.e = self.real_vector("e", 3, OUTPUT, "tracking error y_t - y_e [m, m, rad]")
         self.ed = self.real_vector("ed", 3, OUTPUT, "tracking error rate [m/s, m/s, rad/s]")
         self.V = self.real_scalar("V", OUTPUT, "Lyapunov function z^T z / 2 = sum of V_i [m^2/s^2, rad^2/s^2]")
@@ -88,28 +101,21 @@ class Tracker(ArraySlave):
             delta_i=tuple(self.delta_i), dtheta=tuple(float(d[0]) for d in self.dtheta),
             flexible_kinematics=self.flexible_kinematics, tip_acceleration=self.tip_acceleration,
             **{name: float(view[0]) for name, view in self.scalars.items()})
-        self.law = TrackingLaw(robot, settings)
         self.tip_filter = FirstOrderLowPass(float(self.tip_acceleration_tau[0]))
-        if self.delay_compensation < 0:
-            raise ValueError(f"delay_compensation = {self.delay_compensation}: must be an integer >= 0")
-        # the plant applies these over the next D steps: zeros until the first commands arrive
-        self.sent = deque(np.zeros(N_RIGID) for _ in range(self.delay_compensation))
+        schedule = CommandSchedule(self.delay_compensation, self.command_lead, self.command_period)
+        self.law = ScheduledLaw(TrackingLaw(robot, settings), schedule)
 
     def step(self, current_time, step_size):
         # the input views, not copies: the law reads them during this call and keeps none
         m = Measurement(self.yt, self.ytd, self.ytdd, self.q, self.qd, self.u_tip, self.u_tip_d,
                         self.tip_filter(self.u_tip_dd, step_size))
-        if self.sent:
-            m = predicted(m, self.sent, step_size)
-        command = self.law.step(current_time + len(self.sent) * step_size, m)
-        if self.sent:
-            self.sent.popleft()
-            self.sent.append(command.u_r.copy())
-        values = np.concatenate((command.F, command.u_r, command.e, command.ed, [command.V],
-                                 command.V_i))
+        command, ahead = self.law.step(current_time, step_size, m)
+        values = np.concatenate((command.F, command.u_r, ahead.F, ahead.u_r, ahead.e, ahead.ed,
+                                 [ahead.V], ahead.V_i))
         if not np.isfinite(values).all():
             raise ArithmeticError(f"non-finite command at t = {current_time:.9g} s "
-                                  f"(F = {command.F.tolist()}, inputs finite: "
+                                  f"(F = {ahead.F.tolist()}, inputs finite: "
                                   f"{all(np.all(np.isfinite(x)) for x in vars(m).values())})")
-        self.F[:], self.u_r[:], self.e[:], self.ed[:], self.V[0], self.V_i[:] = (
-            command.F, command.u_r, command.e, command.ed, command.V, command.V_i)
+        self.F[:], self.u_r[:], self.F_ahead[:], self.u_r_ahead[:] = (
+            command.F, command.u_r, ahead.F, ahead.u_r)
+        self.e[:], self.ed[:], self.V[0], self.V_i[:] = ahead.e, ahead.ed, ahead.V, ahead.V_i

@@ -92,7 +92,7 @@ def test_fmpy_reads_every_packed_scenario(archives):
         for component in system.elements:
             names = [c.name for c in component.connectors]
             assert len(names) == len(set(names)), (name, component.name)
-        wires = make_scenarios.closed_loop() if scenario.components == make_scenarios.LOOP else []
+        wires = make_scenarios.closed_loop(scenario.ahead) if scenario.components == make_scenarios.LOOP else []
         assert len(system.connections) == len(wires), name
 
 
