@@ -37,8 +37,9 @@ from fsr.plant import DEFAULT_H_MAX, PlantModel
 from fsr.robot import N_Q, N_RIGID, Robot, RobotParameters, paper_initial_state
 from fsr.target import Eq66Trajectory
 from fsr.tracking import Measurement, TrackerSettings, TrackingLaw
-from fsr.vibration import (N_E, LqrSettings, RiccatiSolver, VibrationController,
-                           design_matrices, spectral_radius, state_space, zero_order_hold)
+from fsr.vibration import (N_E, LqrSettings, RiccatiSolver, VibrationController, augmented_pair,
+                           design_matrices, predictor_gain, spectral_radius, state_space,
+                           zero_order_hold)
 
 #: the tracker of docking_case2 (ssp/make_scenarios.py FINAL_TRACKER)
 FINAL_TRACKER = TrackerSettings(algorithm=2, case=2, eps_sat=0.02, tip_acceleration=0)
@@ -398,3 +399,84 @@ def cancellation_residual(loop: SampledLoop, state: LoopState, source: LoopState
     joint = np.zeros(N_Q)
     joint[:N_RIGID] = now.F
     return residual, elastic_force(robot, blocks, joint)
+
+
+# ---------------------------------------------------------------------------- the flight variant
+# docs/flight-variant.md: why each means of ssp/docking_flight works, on the same linearised
+# pieces as above.
+
+#: the flight variant's LQR design (ssp/make_scenarios.py FLIGHT_LQR): the Eq. (62)-(63)
+#: model on arms of 0.8 of the nominal EI; its compensation (3) does not enter the gain
+FLIGHT_LQR = LqrSettings(compensation=3, design_model=2)
+FLIGHT_EI_FACTOR = 0.8
+
+
+def flight_design() -> Robot:
+    """The flight variant's LQR design robot: Eq. (65) with both arms at FLIGHT_EI_FACTOR."""
+    return robot_with(FLIGHT_EI_FACTOR)
+
+
+def predictor_loop_radius(plant: Robot, design: Robot, D: int = 1, T: float = T_PAPER,
+                          settings: LqrSettings = FINAL_LQR) -> float:
+    """Spectral radius per sample of the elastic loop at Eq. (67) at rest with the moments D
+    samples late and the delay-augmented gain (fsr.vibration.predictor_gain of the design
+    robot's gain): the plant's augmented pair z(k+1) = Aaug_p z(k) + Baug u(k) closed by
+    u(k) = -Kaug z(k), (20 + 10 D, 20 + 10 D). Compare delayed_elastic_radius (the same delay,
+    the undelayed gain)."""
+    q_r, qd_r = start_point()
+    u_r = np.zeros(N_RIGID)
+    gain, Ahat_d, Bhat_d = design_gain(design, q_r, qd_r, u_r, T, settings)
+    Kaug = predictor_gain(gain, Ahat_d, Bhat_d, D)
+    Aaug, Baug = augmented_pair(*plant_elastic_pair(plant, q_r, qd_r, u_r, T), D)
+    return spectral_radius(Aaug - Baug @ Kaug)
+
+
+def scheduled_band_radius(delta_i: float, eps_sat: float, alpha: float, T: float,
+                          period: int = 1, delay: int = 0, predicted: bool = False) -> float:
+    """Spectral radius per sample of one channel of the modified tracker inside the band of
+    Eq. (71) on the design model, z' = -c with the correction c = g z (g = alpha / 2 +
+    delta_i / eps_sat [1/s], as delayed_saturation_radius), sampled: a new c at every
+    period-th sample from z there (or, predicted, from z carried over the `delay` corrections
+    in flight: fsr.tracking.predicted on this channel), held over period samples and applied
+    `delay` samples late; z(k+1) = z(k) - T c_applied(k). The map over one period on
+    [z, c held, c in flight (delay)], its radius to the power 1 / period."""
+    g = 0.5 * alpha + delta_i / eps_sat
+    size = 2 + delay
+
+    def one_period(state):
+        z, held, flight = state[0], state[1], list(state[2:])
+        for k in range(period):
+            if k == 0:
+                z_used = z - T * sum(flight) if predicted else z
+                held = g * z_used
+            flight.append(held)
+            z = z - T * flight.pop(0)
+        return np.array([z, held, *flight])
+
+    M = np.column_stack([one_period(column) for column in np.eye(size)])
+    return float(np.abs(np.linalg.eigvals(M)).max() ** (1.0 / period))
+
+
+def late_command_residuals(robot: Robot, q_r, qd_r, u_r, dqd_r) -> dict[int, float]:
+    """How much of the elastic generalised force (Eq. 60) the LQR's compensation leaves
+    [N, N m], per compensation (2: Eq. 59 with u_r; 3: with the acceleration the command
+    gives, fsr.vibration.VibrationController.realised_acceleration), when the tracker formed
+    its command F_r = G_r^-1 (M_r u_r + C_r qd_r) (Eq. 34) at the rates qd_r + dqd_r (a
+    prediction off by dqd_r, (6,) [m/s, rad/s]) and the plant is at q_r, qd_r (6,): the norm
+    of elastic_force(F_r, tau) - elastic_force(F_r', tau') with F_r', tau' the synchronous
+    pair (command and compensation at the plant's own state), which cancels to the model's
+    second-order terms (cancellation_residual)."""
+    collocation = VibrationController(robot, FINAL_LQR, native=False)
+    G_r = robot.G[:N_RIGID, :N_RIGID]
+    here, off = partition(robot, q_r, qd_r, u_r), partition(robot, q_r, np.add(qd_r, dqd_r), u_r)
+    commands = {"off": np.linalg.solve(G_r, off.M_r @ u_r + off.Cqd_r),
+                "here": np.linalg.solve(G_r, here.M_r @ u_r + here.Cqd_r)}
+
+    def left(F_r, acceleration):
+        tau = collocation.collocation.moments(here.d_r(acceleration), F_r[4:6])
+        return elastic_force(robot, here, np.concatenate([F_r, tau]))
+
+    synchronous = left(commands["here"], u_r)
+    late = {2: left(commands["off"], u_r),
+            3: left(commands["off"], collocation.realised_acceleration(here, commands["off"]))}
+    return {choice: float(np.linalg.norm(force - synchronous)) for choice, force in late.items()}

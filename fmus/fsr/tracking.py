@@ -44,7 +44,6 @@ so every channel keeps a positive designed decay rate.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -321,9 +320,9 @@ class ScheduledLaw:
     def __init__(self, law: TrackingLaw, schedule: CommandSchedule):
         self.law, self.schedule = law, schedule
         #: u_r (6,) the plant applies over the next D + L samples, oldest first
-        self.in_flight = deque(np.zeros(N_RIGID) for _ in range(schedule.horizon))
+        self.in_flight = [np.zeros(N_RIGID) for _ in range(schedule.horizon)]
         #: commands computed and not yet on F, oldest first
-        self.pending = deque(zero_command() for _ in range(schedule.lead))
+        self.pending = [zero_command() for _ in range(schedule.lead)]
         self.held: Command | None = None
 
     def step(self, t: float, T: float, m: Measurement) -> tuple[Command, Command]:
@@ -335,9 +334,9 @@ class ScheduledLaw:
             self.held = self.law.step(t + len(self.in_flight) * T, m)
         ahead = self.held
         if self.in_flight:
-            self.in_flight.popleft()
+            self.in_flight.pop(0)
             self.in_flight.append(ahead.u_r.copy())
         if not self.pending:
             return ahead, ahead
         self.pending.append(ahead)
-        return self.pending.popleft(), ahead
+        return self.pending.pop(0), ahead

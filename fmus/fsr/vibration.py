@@ -48,7 +48,6 @@ scipy instead. This module stays the reference and the fallback.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -501,7 +500,7 @@ class VibrationController:
         ) if native and settings.enabled and self.kernel_computes(settings) else None
         self._G_r = robot.G[:N_RIGID, :N_RIGID]
         #: Q_ee (10,) of the last delay_samples samples, oldest first: the forces in flight
-        self._in_flight = deque(np.zeros(N_E) for _ in range(settings.delay_samples))
+        self._in_flight = [np.zeros(N_E) for _ in range(settings.delay_samples)]
         self._feedback: np.ndarray | None = None  # Kgain, or predictor_gain's Kaug
         self._gain_time: float | None = None
         self._solution: RiccatiSolution | None = None  # of the gain in use
@@ -539,7 +538,7 @@ class VibrationController:
         if not self._in_flight:
             return -self._feedback @ x
         Q_ee = -self._feedback @ np.concatenate([x, *self._in_flight])
-        self._in_flight.popleft()
+        self._in_flight.pop(0)
         self._in_flight.append(Q_ee)
         return Q_ee
 

@@ -1,6 +1,5 @@
 """The committed scenario folders are what ssp/make_scenarios.py writes, they validate, and
 they are what other SSP tools (libcosim, ecos, FMPy) take as they are."""
-import importlib.util
 import json
 import os
 import subprocess
@@ -10,16 +9,13 @@ import pytest
 from lxml import etree
 
 from tests.conftest import REPO
+from tests.scenarios.generator import make_scenarios
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 
-_spec = importlib.util.spec_from_file_location("make_scenarios", REPO / "ssp" / "make_scenarios.py")
-make_scenarios = importlib.util.module_from_spec(_spec)  # a script of ssp/, not a package
-sys.modules["make_scenarios"] = make_scenarios  # its dataclasses look their module up there
-_spec.loader.exec_module(make_scenarios)
 
 
 def test_committed_scenarios_are_what_the_generator_writes(tmp_path):
