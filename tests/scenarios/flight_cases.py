@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +59,50 @@ CASES = (
     Case("target noise 1e-3 m, rad", sets=NOISE),
     Case("delay on both, arms 20 % softer, m3 = 4 kg", sets=SOFTER + ("plant.m3=4",), delays=DELAY),
 )
+
+
+@dataclass(frozen=True)
+class Ablation:
+    """One means of the flight variant taken back: its name, the --set texts that revert it
+    on docking_flight, the case (a name of CASES) that needs it, and whether it acts in the
+    nominal case too (then its cost there is measured)."""
+
+    name: str
+    reverted: tuple[str, ...]
+    needed_by: str
+    nominal: bool = True
+
+
+CASE = {case.name: case for case in CASES}
+ABLATIONS = (
+    Ablation("LQR designed on EI = 8000 N m^2", ("lqr.EI1=10000", "lqr.EI2=10000"), CASES[2].name),
+    Ablation("Eqs. (62)-(63) design model", ("lqr.design_model=1",), CASES[3].name),
+    Ablation("Eq. (59) from the realised acceleration", ("lqr.compensation=2",), CASES[1].name),
+    Ablation("tracker command every second sample", ("tracker.command_period=1",), CASES[6].name),
+    Ablation("band eps_sat = 0.04", ("tracker.eps_sat=0.02",), CASES[0].name),
+    Ablation("delay-augmented LQR gain", ("lqr.delay_samples=0",), CASES[1].name, nominal=False),
+    Ablation("tracker command lead", ("tracker.command_lead=0",), CASES[1].name, nominal=False),
+)
+
+
+def ablation_requests(archives: dict[str, Path], root: Path) -> list[tuple[str, str, RunRequest]]:
+    """(ablation name, case name, request) of every ablation on the case that needs it and,
+    where it acts there, on the nominal case; the reverted sets after the case's own."""
+    out = []
+    for i, ablation in enumerate(ABLATIONS):
+        names = [ablation.needed_by] + ([CASES[0].name] if ablation.nominal and ablation.needed_by != CASES[0].name else [])
+        for j, name in enumerate(names):
+            request = CASE[name].request(archives, FLIGHT, root / f"ablation-{i}-{j}")
+            out.append((ablation.name, name, replace(request, sets=request.sets + ablation.reverted)))
+    return out
+
+
+def run_ablations(archives: dict[str, Path], root: Path, jobs: int = 2) -> dict[tuple[str, str], dict]:
+    """{(ablation name, case name): outcome} (see ablation_requests)."""
+    requests = ablation_requests(archives, root)
+    summaries = run_apart([request for *_, request in requests], jobs=jobs)
+    return {(name, case): outcome(summary, request.out)
+            for (name, case, request), summary in zip(requests, summaries)}
 
 
 def true_tracking(out: Path) -> dict:
@@ -110,16 +154,76 @@ def table(results: dict[tuple[str, str], dict], cases=CASES) -> str:
     return "\n".join(lines)
 
 
+def ablation_table(results: dict[tuple[str, str], dict], flight: dict[tuple[str, str], dict]) -> str:
+    """The markdown table of what each means buys and costs: docking_flight with the means
+    taken back, against docking_flight, on the case that needs it and on the nominal case."""
+    lines = ["| means taken back | case | docks | settling [s] | peak abs F | peak abs tau "
+             "| flight variant: docks | settling [s] | peak abs F | peak abs tau |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for (name, case), row in results.items():
+        lines.append(f"| {name} | {case} | {_cell(row)} | {_cell(flight[case, FLIGHT])} |")
+    return "\n".join(lines)
+
+
+def analysis() -> list[tuple[str, float]]:
+    """The linearised-loop numbers of docs/flight-variant.md (fsr_cosim.sensitivity), named."""
+    from fsr.robot import Robot
+    from fsr_cosim import sensitivity as s
+    paper, flight = Robot(), s.flight_design()
+    alpha = 5.5  # [1/s] about alpha_i at Eq. (67)'s start
+    moving = (np.array([4.950812715, -7.730397623, 0.2147657938, 1.882302578, 1.296289077, 0.8477588175]),
+              np.array([5.034948452, 3.844047846, 0.2374217404, 0.3502089536, -0.2283418149, 0.471244558]),
+              np.array([0.4225629764, 2.638310319, 0.1308996939, 0.1963495408, -0.1308996939, -0.005978782927]))
+    off = np.array([0.0, 0.0, 0.0, 1e-3, 1e-3, 1e-3])
+    rows = [(f"elastic radius, paper gain, plant EI x {f}", s.elastic_loop_radius(s.robot_with(f), paper))
+            for f in (0.8, 1.0, 3.0)]
+    rows += [(f"elastic radius, flight gain, plant EI x {f}{'' if m3 is None else f', m3 = {m3}'}"
+              f"{'' if T == 1e-3 else ', T = 2 ms'}",
+              s.elastic_loop_radius(s.robot_with(f, m3), flight, T=T, settings=s.FLIGHT_LQR))
+             for f, m3, T in ((0.79, None, 1e-3), (0.795, None, 1e-3), (0.8, None, 1e-3), (1.0, None, 1e-3),
+                              (3.0, None, 1e-3), (8.0, None, 1e-3), (10.0, None, 1e-3), (1.0, 1.0, 1e-3),
+                              (1.0, 4.0, 1e-3), (0.8, None, 2e-3), (1.0, None, 2e-3), (3.0, None, 2e-3))]
+    rows += [("stiffness left by the paper gain (two lowest)", s.stiffness_left(paper)[:2].tolist()),
+             ("stiffness left by the flight gain (two lowest)", s.stiffness_left(flight, settings=s.FLIGHT_LQR)[:2].tolist()),
+             ("moments 1 sample late, flight gain undelayed, nominal plant",
+              s.delayed_elastic_radius(Robot(), flight, settings=s.FLIGHT_LQR))]
+    rows += [(f"moments 1 sample late, delay-augmented flight gain, plant EI x {f}{'' if m3 is None else f', m3 = {m3}'}",
+              s.predictor_loop_radius(s.robot_with(f, m3), flight, 1, settings=s.FLIGHT_LQR))
+             for f, m3 in ((0.8, None), (1.0, None), (3.0, None), (1.0, 1.0), (0.8, 4.0))]
+    rows += [("moments 1 sample late, delay-augmented paper gain, plant EI x 0.8",
+              s.predictor_loop_radius(s.robot_with(0.8), paper, 1))]
+    rows += [(f"band radius per sample, eps_sat {e}, period {P}, {D} in flight{', predicted' if pr else ''}",
+              s.scheduled_band_radius(20.0, e, alpha, 1e-3, P, D, pr))
+             for e, P, D, pr in ((0.02, 1, 0, False), (0.02, 2, 0, False), (0.04, 2, 0, False),
+                                 (0.02, 1, 1, False), (0.04, 2, 2, False), (0.04, 2, 2, True),
+                                 (0.04, 1, 2, True))]
+    q_r, qd_r = s.start_point()
+    rest, late = s.late_command_residuals(paper, q_r, qd_r, moving[2], off), s.late_command_residuals(paper, *moving, off)
+    rows += [("Eq. 59 residual, command on rates off by 1e-3 rad/s, at rest, compensation 2", rest[2]),
+             ("the same at t = 1.8 s of case 2, compensation 2", late[2]),
+             ("the same at t = 1.8 s of case 2, compensation 3", late[3]),
+             ("largest design-model rate at t = 1.8 s, Eq. (64) [1/s]", s.design_model_rate(flight, *moving, 1)),
+             ("largest design-model rate at t = 1.8 s, Eqs. (62)-(63) [1/s]", s.design_model_rate(flight, *moving, 2))]
+    return rows
+
+
 def main(argv: list[str]) -> None:
     ssp = Path(argv[0])
     archives = {path.stem: path for path in ssp.glob("*.ssp")}
     with tempfile.TemporaryDirectory(prefix="flight-cases-") as scratch:
         root = Path(argv[1]) if len(argv) > 1 else Path(scratch)
+        for name, value in analysis():
+            print(f"{name}: {np.round(value, 5).tolist()}")
+        print()
         results = run_cases(archives, root)
         print(table(results))
-        for (name, scenario), row in results.items():
+        ablations = run_ablations(archives, root)
+        print()
+        print(ablation_table(ablations, results))
+        print()
+        for key, row in [*results.items(), *ablations.items()]:
             if not row["docked"]:
-                print(f"{scenario}, {name}: {row['status']}")
+                print(f"{', '.join(key)}: {row['status']}")
 
 
 if __name__ == "__main__":
