@@ -24,11 +24,12 @@ plant D samples after they are computed, so the plant applies Q_ee(k - D) over
 [t_k, t_k+1). The LQR is then the optimal one of the delay-augmented pair (`augmented_pair`,
 state [x(k), Q_ee(k-D), .., Q_ee(k-1)]), whose gain is the undelayed gain acting on the
 state predicted D samples ahead over the forces in flight (`predictor_gain`): Q_ee(k) =
--Kgain xhat(k+D). compensation = 3 forms Eq. (59) with the rigid acceleration that the
-tracker's command F_r (6,) gives at the measured rigid state on the design model (Eq. 21,
-`realised_acceleration`) instead of its u_r: the two agree when the command was computed at
-that state, and differ when the tracker computed it on a predicted one (a late tracker).
-Both options run on the numpy path (the compiled kernel has neither).
+-Kgain xhat(k+D); this option runs on the numpy path (the compiled kernel has no delay).
+compensation = 3 is Eq. (59) with, in place of the tracker's u_r, the rigid acceleration its
+command F_r (6,) gives at the measured rigid state on the design model (Eq. 21,
+`realised_acceleration`), in d_r and in K_M alike: the two agree when the command was
+computed at that state, and differ when the tracker computed it on a predicted one (a late
+tracker). The kernel computes it as compensation 2 on that acceleration.
 
 The Riccati equation is solved by Newton's method (Hewer's iteration, in residual form)
 started from the polynomial extrapolation of the last solutions Newton produced; every
@@ -87,8 +88,8 @@ DESIGN_MODELS = {0: "Eq. (51): M_e, C_e, K_e", 1: "Eq. (64): M_e*, C_e, K_e",
                  2: "Eqs. (62)-(63): M_e*, C_e*, K_e*"}
 COMPENSATIONS = {0: "none", 1: "Eq. (50) with qdd_r(k-1)", 2: "Eq. (59) with u_r(k)",
                  3: "Eq. (59) with the acceleration F_r(k) gives, M_r^-1 (G_r F_r - C_r qd_r)"}
-#: the options the compiled kernel does not compute (they run on the numpy path)
-NUMPY_COMPENSATIONS = (3,)
+#: compensation 3 is compensation 2 on the acceleration F_r realises (`command_acceleration`)
+REALISED = 3
 STATE_SOURCES = {0: "sensor readings w, w' through Eq. (11)", 1: "q, qd"}
 
 _dgesv, _dgeev, _dpotrf = (scipy.linalg.lapack.dgesv, scipy.linalg.lapack.dgeev,
@@ -494,7 +495,8 @@ class VibrationController:
         self.riccati = RiccatiSolver(Q, R)
         self.native = lqr_native.load(
             self.design, self.collocation, Q, R, design_model=settings.design_model,
-            compensation=settings.compensation, state_source=settings.state_source,
+            compensation=2 if settings.compensation == REALISED else settings.compensation,
+            state_source=settings.state_source,
             tolerance=RICCATI_TOLERANCE, truncation_share=TRUNCATION_SHARE, newton_steps=NEWTON_STEPS,
             doubling_steps=DOUBLING_STEPS, extrapolation_points=EXTRAPOLATION_POINTS, folder=kernel_folder,
         ) if native and settings.enabled and self.kernel_computes(settings) else None
@@ -509,8 +511,8 @@ class VibrationController:
 
     @staticmethod
     def kernel_computes(settings: LqrSettings) -> bool:
-        """Whether the compiled kernel computes these settings (no delay, compensation 0-2)."""
-        return not settings.delay_samples and settings.compensation not in NUMPY_COMPENSATIONS
+        """Whether the compiled kernel computes these settings (not with a delay)."""
+        return not settings.delay_samples
 
     def elastic_state(self, q, qd, w1, w2, w1d, w2d) -> np.ndarray:
         """x (20,) from q, qd (16,) or from the sensors, per settings.state_source."""
@@ -548,15 +550,21 @@ class VibrationController:
         M_r qdd_r + C_r qd_r = G_r F_r."""
         return np.linalg.solve(blocks.M_r, self._G_r @ F_r - blocks.Cqd_r)
 
-    def compensation(self, blocks: Partition, qdd_r, u_r, F_r=None) -> np.ndarray:
-        """Q_er (10,) [N, N m]: 0, Eq. (50) with qdd_r (6,), Eq. (59) with u_r (6,), or with
-        the acceleration the command F_r (6,) realises (compensation 3)."""
-        choice = self.settings.compensation
-        if choice == 0:
+    def command_acceleration(self, q_r, qd_r, u_r, F_r) -> np.ndarray:
+        """The rigid acceleration (6,) that stands for the tracker's command in Eq. (59) and
+        in K_M: u_r, or for compensation 3 the one F_r (6,) [N, N m] realises at q_r, qd_r."""
+        if self.settings.compensation != REALISED:
+            return u_r
+        if F_r is None:
+            raise LqrParameterError("compensation = 3 needs the tracker's command F_r")
+        return self.realised_acceleration(self.design.blocks(q_r, qd_r, u_r), F_r)
+
+    def compensation(self, blocks: Partition, qdd_r, u_r) -> np.ndarray:
+        """Q_er (10,) [N, N m]: 0, Eq. (50) with qdd_r (6,) or Eq. (59) with u_r (6,) (the
+        command_acceleration)."""
+        if self.settings.compensation == 0:
             return np.zeros(N_E)
-        if choice == 3:
-            return blocks.d_r(self.realised_acceleration(blocks, F_r))
-        return blocks.d_r(qdd_r if choice == 1 else u_r)
+        return blocks.d_r(qdd_r if self.settings.compensation == 1 else u_r)
 
     def design_acceleration(self, qdd_r, u_r):
         """The rigid acceleration of K_M, K_M^e in the design model: the one the compensation
@@ -569,11 +577,10 @@ class VibrationController:
         xi when state_source = 1), qdd_r (6,) the last measured rigid acceleration, u_r (6,)
         the tracker's command, M_joint = [M2, M3] [N m], w1, w2, w1d, w2d (5,) the sensors,
         F_r (6,) [N, N m] the tracker's rigid command (read by compensation 3 only)."""
-        if self.settings.compensation == 3 and F_r is None:
-            raise LqrParameterError("compensation = 3 needs the tracker's command F_r")
         if not self.settings.enabled:
             zero = np.zeros(N_E)
             return LqrOutput(zero, zero, zero, 0.0)
+        u_r = self.command_acceleration(q[:N_RIGID], qd[:N_RIGID], u_r, F_r)
         if self.native is not None:
             return self._native_step(t, T, q, qd, qdd_r, u_r, M_joint, w1, w2, w1d, w2d)
         q_r, qd_r = q[:N_RIGID], qd[:N_RIGID]
@@ -583,7 +590,7 @@ class VibrationController:
                 self.update_gain(blocks, T, t)
             x = self.elastic_state(q, qd, w1, w2, w1d, w2d)
             Q_ee = self.feedback(x)
-            Q_er = self.compensation(blocks, qdd_r, u_r, F_r)
+            Q_er = self.compensation(blocks, qdd_r, u_r)
             tau = self.collocation.moments(Q_er + Q_ee, M_joint)
         if not np.all(np.isfinite(tau)):
             raise LqrNumericalError("non-finite actuator moments (state, inputs or gain)")
@@ -609,7 +616,7 @@ class VibrationController:
     def step_bound(self, t: float, T: float) -> None:
         """`step` at t_k = t [s] with period T [s] on the bound inputs, its tau, Q_er, Q_ee into
         the bound outputs (see `bind`); the gain's solution is `solution`."""
-        if self.native is not None:
+        if self.native is not None and self.settings.compensation != REALISED:
             self._native_sample(t, T, self.native.bound)
             return
         inputs, outputs = self._bound.inputs, self._bound.outputs

@@ -103,24 +103,26 @@ def computed_torque(robot, q_r, qd_r, u_r):
 
 def test_compensation_3_is_eq_59_with_the_acceleration_the_command_gives(robot, design):
     """A command formed at the measured state realises u_r: compensation 3 is then the
-    paper's Eq. (59); formed at other rates it realises another acceleration, which
-    compensation 3 puts in d_r (M_r a + C_r qd_r = G_r F_r)."""
-    paper = VibrationController(robot, LqrSettings(), design=design, native=False)
+    paper's Eq. (59); formed at other rates it realises another acceleration (M_r a + C_r qd_r
+    = G_r F_r), on which compensation 3 is compensation 2, in d_r and K_M alike."""
     flight = VibrationController(robot, LqrSettings(compensation=3), design=design, native=False)
+    paper = VibrationController(robot, LqrSettings(), design=design, native=False)
     inputs = sample_inputs(robot, 0)
     q_r, qd_r, u_r = inputs["q"][:6], inputs["qd"][:6], inputs["u_r"]
-    blocks = design.blocks(q_r, qd_r, u_r)
+    step = lambda controller, u, F_r=None: controller.step(  # noqa: E731
+        0.0, T, inputs["q"], inputs["qd"], inputs["qdd"], u, inputs["M_joint"], inputs["w1"],
+        inputs["w2"], inputs["w1d"], inputs["w2d"], F_r)
     here = computed_torque(robot, q_r, qd_r, u_r)
-    same = flight.compensation(blocks, inputs["qdd"], u_r, here)
-    assert np.allclose(same, paper.compensation(blocks, inputs["qdd"], u_r), rtol=1e-9, atol=1e-9)
+    assert np.allclose(flight.command_acceleration(q_r, qd_r, u_r, here), u_r, rtol=1e-9, atol=1e-9)
     off = computed_torque(robot, q_r, qd_r + np.array([0, 0, 0.3, -0.2, 0.1, 0.4]), u_r)
-    realised = flight.realised_acceleration(blocks, off)
+    realised = flight.command_acceleration(q_r, qd_r, u_r, off)
+    blocks = design.blocks(q_r, qd_r, u_r)
     assert np.allclose(blocks.M_r @ realised + blocks.Cqd_r, robot.G[:6, :6] @ off, rtol=1e-10, atol=1e-8)
     assert np.abs(realised - u_r).max() > 1e-3
-    assert np.allclose(flight.compensation(blocks, inputs["qdd"], u_r, off), blocks.d_r(realised))
+    got, want = step(flight, u_r, off), step(paper, realised)
+    assert np.allclose(got.tau, want.tau, rtol=1e-12, atol=1e-9) and np.allclose(got.Q_er, want.Q_er)
     with pytest.raises(LqrParameterError, match="F_r"):
-        flight.step(0.0, T, inputs["q"], inputs["qd"], inputs["qdd"], u_r, inputs["M_joint"],
-                    inputs["w1"], inputs["w2"], inputs["w1d"], inputs["w2d"])
+        step(flight, u_r)
 
 
 @pytest.mark.parametrize("value", [-1, vib.MAX_DELAY + 1, 1.0])
@@ -129,13 +131,16 @@ def test_delay_samples_out_of_range_is_refused(value):
         LqrSettings(delay_samples=value)
 
 
-def test_the_fmu_with_the_flight_options_equals_the_controller(built_fmus, tmp_path):
-    """The LQR FMU with delay_samples = 1 and compensation = 3 (its input F_r) gives the numpy
-    controller's moments sample by sample."""
+@pytest.mark.parametrize("delay", [0, 1])
+def test_the_fmu_with_the_flight_options_equals_the_controller(built_fmus, kernel, tmp_path, delay):
+    """The LQR FMU with compensation = 3 (its input F_r), with and without delay_samples = 1,
+    gives the controller's moments sample by sample: without delay on the compiled kernel of
+    the same sources (as test_lqr_fmu), with it on numpy."""
     robot = Robot()
-    parameters = {"delay_samples": 1, "compensation": 3, "design_model": 2}
+    parameters = {"delay_samples": delay, "compensation": 3, "design_model": 2}
     settings = LqrSettings(**parameters)
-    controller = VibrationController(robot, settings)
+    controller = VibrationController(robot, settings, kernel_folder=kernel)
+    assert (controller.native is None) == bool(delay)
     lqr = Loaded(built_fmus["lqr"], parameters, instance="lqr", unzip_dir=tmp_path / "lqr")
     lqr.fmu.exitInitializationMode()
     for k in range(3):
