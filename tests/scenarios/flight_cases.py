@@ -58,6 +58,7 @@ CASES = (
     Case("LQR at half rate", rates=("lqr=2",)),
     Case("target noise 1e-3 m, rad", sets=NOISE),
     Case("delay on both, arms 20 % softer, m3 = 4 kg", sets=SOFTER + ("plant.m3=4",), delays=DELAY),
+    Case("the same, the tracker's design m3 = 4 kg", sets=SOFTER + ("plant.m3=4", "tracker.m3=4"), delays=DELAY),
 )
 
 
@@ -79,7 +80,7 @@ ABLATIONS = (
     Ablation("Eqs. (62)-(63) design model", ("lqr.design_model=1",), CASES[3].name),
     Ablation("Eq. (59) from the realised acceleration", ("lqr.compensation=2",), CASES[1].name),
     Ablation("tracker command every second sample", ("tracker.command_period=1",), CASES[6].name),
-    Ablation("band eps_sat = 0.04", ("tracker.eps_sat=0.02",), CASES[0].name),
+    Ablation("band eps_sat = 0.04", ("tracker.eps_sat=0.02",), CASES[8].name),
     Ablation("delay-augmented LQR gain", ("lqr.delay_samples=0",), CASES[1].name, nominal=False),
     Ablation("tracker command lead", ("tracker.command_lead=0",), CASES[1].name, nominal=False),
 )
@@ -107,23 +108,32 @@ def run_ablations(archives: dict[str, Path], root: Path, jobs: int = 2) -> dict[
 
 def true_tracking(out: Path) -> dict:
     """tracking_metrics of a run folder (results.csv with plant.ye[1..3]) on the true error
-    Eq. (66) - y_e; its summary's status says whether it completed."""
+    Eq. (66) - y_e (its summary's status says whether it completed), with last_second: the
+    largest position [m] and orientation [rad] error over the run's last second."""
     run = read_run(out)
     truth = Eq66Trajectory()
     target = np.array([truth(t)[0] for t in run.times])
     y_e = np.column_stack([run.columns[f"plant.ye[{i}]"] for i in (1, 2, 3)])
-    return tracking_metrics(run.times, target - y_e, run.status == "completed", run.step_size)
+    error = target - y_e
+    metrics = tracking_metrics(run.times, error, run.status == "completed", run.step_size)
+    last = run.times >= run.times[-1] - 1.0
+    metrics["last_second"] = (float(np.hypot(error[last, 0], error[last, 1]).max()),
+                              float(np.abs(error[last, 2]).max()))
+    return metrics
 
 
 def outcome(summary: dict, out: Path) -> dict:
     """One run's row: docked, settling_time [s] on the true error, the peaks of |F| (the
-    tracker's six commands) and |tau| (the LQR's ten moments) [N, N m], the status text."""
+    tracker's six commands) and |tau| (the LQR's ten moments) [N, N m], the status text, and
+    the LQR FMU's time per base step [ms]."""
     peaks = summary["metrics"]["commands"]["peak"]
     tracking = true_tracking(out)
     return {"docked": tracking["docked"], "settling_time": tracking["settling_time"],
+            "last_second": tracking["last_second"],
             "F_peak": max(v for k, v in peaks.items() if k.startswith("tracker.F[")),
             "tau_peak": max(v for k, v in peaks.items() if k.startswith("lqr.tau[")),
-            "status": summary.get("message") or summary["status"]}
+            "status": summary.get("message") or summary["status"],
+            "lqr_ms": 1e3 * summary["fmu_time_s"]["lqr"] / max(summary["steps"], 1)}
 
 
 def run_cases(archives: dict[str, Path], root: Path, scenarios=(PAPER, FLIGHT), cases=CASES,
@@ -146,11 +156,13 @@ def _cell(row: dict) -> str:
 def table(results: dict[tuple[str, str], dict], cases=CASES) -> str:
     """The markdown table of docs/flight-variant.md."""
     lines = ["| case | paper: docks | settling [s] | peak abs F [N, N m] | peak abs tau [N m] "
-             "| flight: docks | settling [s] | peak abs F [N, N m] | peak abs tau [N m] |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| flight: docks | settling [s] | peak abs F [N, N m] | peak abs tau [N m] "
+             "| flight: largest error in the last second [m, rad] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for case in cases:
-        lines.append(f"| {case.name} | {_cell(results[case.name, PAPER])} | "
-                     f"{_cell(results[case.name, FLIGHT])} |")
+        flight = results[case.name, FLIGHT]
+        lines.append(f"| {case.name} | {_cell(results[case.name, PAPER])} | {_cell(flight)} | "
+                     f"{flight['last_second'][0]:.2g}, {flight['last_second'][1]:.2g} |")
     return "\n".join(lines)
 
 
@@ -224,6 +236,9 @@ def main(argv: list[str]) -> None:
         for key, row in [*results.items(), *ablations.items()]:
             if not row["docked"]:
                 print(f"{', '.join(key)}: {row['status']}")
+        print()
+        for (name, scenario), row in results.items():
+            print(f"- {scenario}, {name}: {row['lqr_ms']:.3g} ms")
 
 
 if __name__ == "__main__":
