@@ -236,7 +236,7 @@ def test_natural_frequencies_of_the_design_masses(design):
         assert omega[0] == pytest.approx(low, rel=0.01) and omega[-1] == pytest.approx(high, rel=0.01)
 
 
-@pytest.mark.parametrize("bad", [{"compensation": 3}, {"design_model": -1}, {"r_weight": 0.0},
+@pytest.mark.parametrize("bad", [{"compensation": 4}, {"design_model": -1}, {"r_weight": 0.0},
                                  {"q_weight_xi1": float("nan")}, {"gain_update_period": -1.0},
                                  {"enabled": 2}, {"state_source": 2}])
 def test_bad_settings_rejected(bad):
