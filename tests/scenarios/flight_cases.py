@@ -60,13 +60,15 @@ CASES = (
     Case("delay on both, arms 20 % softer, m3 = 4 kg", sets=SOFTER + ("plant.m3=4",), delays=DELAY),
     Case("the same, the tracker's design m3 = 4 kg", sets=SOFTER + ("plant.m3=4", "tracker.m3=4"), delays=DELAY),
 )
+#: the cases issue 25 asks for (the last of CASES is not one: it explains the one before)
+ISSUE_CASES = CASES[:-1]
 
 
 @dataclass(frozen=True)
 class Ablation:
-    """One means of the flight variant taken back: its name, the --set texts that revert it
-    on docking_flight, the case (a name of CASES) that needs it, and whether it acts in the
-    nominal case too (then its cost there is measured)."""
+    """One means of the flight variant taken back (or, named "(added)", a setting added): its
+    name, the --set texts that revert it on docking_flight, the case (a name of CASES) that
+    needs it, and whether it acts in the nominal case too (then its cost there is measured)."""
 
     name: str
     reverted: tuple[str, ...]
@@ -83,6 +85,7 @@ ABLATIONS = (
     Ablation("band eps_sat = 0.04", ("tracker.eps_sat=0.02",), CASES[8].name),
     Ablation("delay-augmented LQR gain", ("lqr.delay_samples=0",), CASES[1].name, nominal=False),
     Ablation("tracker command lead", ("tracker.command_lead=0",), CASES[1].name, nominal=False),
+    Ablation("(added) the delay declared, the host adding none", FLIGHT_DELAY_SETS, CASES[0].name),
 )
 
 
@@ -169,7 +172,7 @@ def table(results: dict[tuple[str, str], dict], cases=CASES) -> str:
 def ablation_table(results: dict[tuple[str, str], dict], flight: dict[tuple[str, str], dict]) -> str:
     """The markdown table of what each means buys and costs: docking_flight with the means
     taken back, against docking_flight, on the case that needs it and on the nominal case."""
-    lines = ["| means taken back | case | docks | settling [s] | peak abs F | peak abs tau "
+    lines = ["| means taken back (or added) | case | docks | settling [s] | peak abs F | peak abs tau "
              "| flight variant: docks | settling [s] | peak abs F | peak abs tau |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for (name, case), row in results.items():

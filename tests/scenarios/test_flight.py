@@ -5,19 +5,22 @@ import pytest
 
 from fsr.robot import RobotParameters
 from fsr_cosim import sensitivity
-from tests.scenarios.flight_cases import CASES, FLIGHT, PAPER, run_cases
+from tests.scenarios.flight_cases import CASES, FLIGHT, ISSUE_CASES, PAPER, run_cases
 from tests.scenarios.generator import make_scenarios
 
 
 @pytest.mark.slow
 def test_the_flight_variant_docks_in_every_case_on_the_true_error(archives, tmp_path):
-    """Nine 5 s runs at 1 ms (two at a time) and the paper's nominal run for scale."""
+    """Ten 5 s runs at 1 ms (two at a time) and the paper's nominal run for scale; in the
+    issue's cases the peaks stay at the paper's nominal ones (the first sample's)."""
     results = run_cases(archives, tmp_path, scenarios=(FLIGHT,))
     nominal = run_cases(archives, tmp_path / "paper", scenarios=(PAPER,), cases=CASES[:1])[CASES[0].name, PAPER]
     for case in CASES:
         row = results[case.name, FLIGHT]
         assert row["docked"], (case.name, row["status"])
         assert row["settling_time"] < 1.0, case.name
+    for case in ISSUE_CASES:
+        row = results[case.name, FLIGHT]
         assert row["F_peak"] < 1.01 * nominal["F_peak"] and row["tau_peak"] < 1.05 * nominal["tau_peak"], case.name
 
 
