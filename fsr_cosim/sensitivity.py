@@ -466,17 +466,17 @@ def late_command_residuals(robot: Robot, q_r, qd_r, u_r, dqd_r) -> dict[int, flo
     of elastic_force(F_r, tau) - elastic_force(F_r', tau') with F_r', tau' the synchronous
     pair (command and compensation at the plant's own state), which cancels to the model's
     second-order terms (cancellation_residual)."""
-    collocation = VibrationController(robot, FINAL_LQR, native=False)
+    lqr = VibrationController(robot, FINAL_LQR, native=False)
     G_r = robot.G[:N_RIGID, :N_RIGID]
     here, off = partition(robot, q_r, qd_r, u_r), partition(robot, q_r, np.add(qd_r, dqd_r), u_r)
     commands = {"off": np.linalg.solve(G_r, off.M_r @ u_r + off.Cqd_r),
                 "here": np.linalg.solve(G_r, here.M_r @ u_r + here.Cqd_r)}
 
     def left(F_r, acceleration):
-        tau = collocation.collocation.moments(here.d_r(acceleration), F_r[4:6])
+        tau = lqr.collocation.moments(here.d_r(acceleration), F_r[4:6])
         return elastic_force(robot, here, np.concatenate([F_r, tau]))
 
     synchronous = left(commands["here"], u_r)
     late = {2: left(commands["off"], u_r),
-            3: left(commands["off"], collocation.realised_acceleration(here, commands["off"]))}
+            3: left(commands["off"], lqr.realised_acceleration(here, commands["off"]))}
     return {choice: float(np.linalg.norm(force - synchronous)) for choice, force in late.items()}
