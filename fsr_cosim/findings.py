@@ -175,6 +175,37 @@ def elastic_margins() -> dict[str, str]:
             "{{EI_RADII_STIFFER}}": f"{stiffer} the stiffness"}
 
 
+def flight_variant_margins() -> str:
+    """A markdown table of what each means of the flight variant does to the linearised loop
+    at Eq. (67) (fsr_cosim.sensitivity, T = 1 ms; radii per sample, below 1 is stable): the
+    paper's scheme against the flight variant's choice, one row a means."""
+    from fsr.robot import Robot
+    from .sensitivity import (FLIGHT_LQR, delayed_elastic_radius, elastic_loop_radius, flight_design,
+                              predictor_loop_radius, robot_with, scheduled_band_radius)
+    paper, flight = Robot(), flight_design()
+    def radius(value):
+        return f"{value:.5g}"
+    rows = [(f"elastic loop, arms {f:g} x the nominal EI",
+             radius(elastic_loop_radius(robot_with(f), paper)),
+             radius(elastic_loop_radius(robot_with(f), flight, settings=FLIGHT_LQR)),
+             "the LQR designed on arms at 0.8 of the nominal EI, Eqs. (62)-(63)") for f in (0.8, 1.0, 3.0)]
+    rows.append(("elastic loop, moments one sample late (nominal arms)",
+                 radius(delayed_elastic_radius(Robot(), paper)),
+                 radius(predictor_loop_radius(Robot(), flight, 1, settings=FLIGHT_LQR)),
+                 "the delay-augmented gain (lqr.delay_samples = 1)"))
+    rows.append(("the tracker's band, one command held over two samples",
+                 radius(scheduled_band_radius(20.0, 0.02, 5.5, 1e-3, 2)),
+                 radius(scheduled_band_radius(20.0, 0.04, 5.5, 1e-3, 2)),
+                 "eps_sat = 0.04 with a command every second sample"))
+    rows.append(("the tracker's band, one sample of delay on the tracker",
+                 radius(scheduled_band_radius(20.0, 0.02, 5.5, 1e-3, 1, 1)),
+                 radius(scheduled_band_radius(20.0, 0.04, 5.5, 1e-3, 2, 2, True)),
+                 "the law predicting over the commands in flight"))
+    lines = ["| loop | the paper's scheme | the flight variant | by |", "|---|---|---|---|"]
+    lines += [f"| {loop} | {ours} | {theirs} | {means} |" for loop, ours, theirs, means in rows]
+    return "\n".join(lines)
+
+
 def light_payload_rates() -> str:
     """Eq. (64)'s spurious real eigenvalue [1/s] at 2.0 s of the linearised whole loop, with
     the payload m3 = 0.99 kg against the design's 2 kg (fsr_cosim.sensitivity.SampledLoop)."""
@@ -237,7 +268,8 @@ def write_findings(repo: Path, out: Path, jobs: int = 2, run: bool = True) -> Pa
             .replace("{{LOOP_GAIN}}", loop_gain_table())
             .replace("{{MAP}}", map_table(out))
             .replace("{{BURST_MEANS}}", burst_mean_table(out))
-            .replace("{{LIGHT_PAYLOAD_RATES}}", light_payload_rates()))
+            .replace("{{LIGHT_PAYLOAD_RATES}}", light_payload_rates())
+            .replace("{{FLIGHT_VARIANT_MARGINS}}", flight_variant_margins()))
     for placeholder, value in elastic_margins().items():
         text = text.replace(placeholder, value)
     for placeholder, rows in flight.tables(out / "flight").items():

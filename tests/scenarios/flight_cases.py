@@ -11,54 +11,61 @@ from __future__ import annotations
 
 import sys
 import tempfile
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from fsr.target import Eq66Trajectory
 from fsr_cosim.figures import read_run
-from fsr_cosim.metrics import tracking_metrics
+from fsr_cosim.names import END_EFFECTOR_COLUMNS, TRUE_POSE_COLUMNS
 from fsr_cosim.runs import RunRequest, run_apart
+from master.api import CouplingOption, Override, RunOptions, RunResult
+from master.plan import delay, rate
 from tests.scenarios.generator import make_scenarios
 
 PAPER, FLIGHT = "docking_case2", "docking_flight"
-DELAY = ("tracker=1", "lqr=1")
+DELAY = (delay("tracker", 1), delay("lqr", 1))
 #: the flight variant's declaration of that delay (ssp/make_scenarios.py FLIGHT_DELAY)
-FLIGHT_DELAY_SETS = tuple(f"{instance}.{name}={value}"
+FLIGHT_DELAY_SETS = tuple(Override(instance, name, value)
                           for instance, values in make_scenarios.FLIGHT_DELAY.items()
                           for name, value in values.items())
-SOFTER = ("plant.EI1=8000", "plant.EI2=8000")
-NOISE = ("target.noise_std=1e-3", "target.seed=7")
+SOFTER = (Override("plant", "EI1", 8000.0), Override("plant", "EI2", 8000.0))
+NOISE = (Override("target", "noise_std", 1e-3), Override("target", "seed", 7))
+
+
+def payload(m3: float, instance: str = "plant") -> Override:
+    return Override(instance, "m3", m3)
 
 
 @dataclass(frozen=True)
 class Case:
-    """One case: its name and the --set, --delay and --rate texts of every scheme; with a
-    delay the flight variant also declares it (FLIGHT_DELAY_SETS)."""
+    """One case: its name and the overrides, delays and rates of every scheme; with a delay
+    the flight variant also declares it (FLIGHT_DELAY_SETS)."""
 
     name: str
-    sets: tuple[str, ...] = ()
-    delays: tuple[str, ...] = ()
-    rates: tuple[str, ...] = ()
+    overrides: tuple[Override, ...] = ()
+    delays: tuple[CouplingOption, ...] = ()
+    rates: tuple[CouplingOption, ...] = ()
 
     def request(self, archives: dict[str, Path], scenario: str, out: Path) -> RunRequest:
         declared = FLIGHT_DELAY_SETS if self.delays and scenario == FLIGHT else ()
-        return RunRequest(archives[scenario], sets=self.sets + declared, delays=self.delays,
-                          rates=self.rates, out=out, columns=("plant.ye*",))
+        options = RunOptions(overrides=self.overrides + declared, delays=self.delays, rates=self.rates)
+        return RunRequest(archives[scenario], options, out=out, columns=(*END_EFFECTOR_COLUMNS, *TRUE_POSE_COLUMNS))
 
 
 CASES = (
     Case("nominal"),
     Case("one sample of delay on both controllers", delays=DELAY),
-    Case("arms 20 % softer (EI 8000 N m^2)", sets=SOFTER),
-    Case("arms 3 times stiffer (EI 30000 N m^2)", sets=("plant.EI1=30000", "plant.EI2=30000")),
-    Case("payload m3 = 1 kg", sets=("plant.m3=1",)),
-    Case("payload m3 = 4 kg", sets=("plant.m3=4",)),
-    Case("LQR at half rate", rates=("lqr=2",)),
-    Case("target noise 1e-3 m, rad", sets=NOISE),
-    Case("delay on both, arms 20 % softer, m3 = 4 kg", sets=SOFTER + ("plant.m3=4",), delays=DELAY),
-    Case("the same, the tracker's design m3 = 4 kg", sets=SOFTER + ("plant.m3=4", "tracker.m3=4"), delays=DELAY),
+    Case("arms 20 % softer (EI 8000 N m^2)", overrides=SOFTER),
+    Case("arms 3 times stiffer (EI 30000 N m^2)", overrides=(Override("plant", "EI1", 30000.0),
+                                                           Override("plant", "EI2", 30000.0))),
+    Case("payload m3 = 1 kg", overrides=(payload(1.0),)),
+    Case("payload m3 = 4 kg", overrides=(payload(4.0),)),
+    Case("LQR at half rate", rates=(rate("lqr", 2),)),
+    Case("target noise 1e-3 m, rad", overrides=NOISE),
+    Case("delay on both, arms 20 % softer, m3 = 4 kg", overrides=SOFTER + (payload(4.0),), delays=DELAY),
+    Case("the same, the tracker's design m3 = 4 kg", overrides=SOFTER + (payload(4.0), payload(4.0, "tracker")),
+         delays=DELAY),
 )
 #: the cases issue 25 asks for (the last of CASES is not one: it explains the one before)
 ISSUE_CASES = CASES[:-1]
@@ -67,24 +74,25 @@ ISSUE_CASES = CASES[:-1]
 @dataclass(frozen=True)
 class Ablation:
     """One means of the flight variant taken back (or, named "(added)", a setting added): its
-    name, the --set texts that revert it on docking_flight, the case (a name of CASES) that
+    name, the overrides that revert it on docking_flight, the case (a name of CASES) that
     needs it, and whether it acts in the nominal case too (then its cost there is measured)."""
 
     name: str
-    reverted: tuple[str, ...]
+    reverted: tuple[Override, ...]
     needed_by: str
     nominal: bool = True
 
 
 CASE = {case.name: case for case in CASES}
 ABLATIONS = (
-    Ablation("LQR designed on EI = 8000 N m^2", ("lqr.EI1=10000", "lqr.EI2=10000"), CASES[2].name),
-    Ablation("Eqs. (62)-(63) design model", ("lqr.design_model=1",), CASES[3].name),
-    Ablation("Eq. (59) from the realised acceleration", ("lqr.compensation=2",), CASES[1].name),
-    Ablation("tracker command every second sample", ("tracker.command_period=1",), CASES[6].name),
-    Ablation("band eps_sat = 0.04", ("tracker.eps_sat=0.02",), CASES[8].name),
-    Ablation("delay-augmented LQR gain", ("lqr.delay_samples=0",), CASES[1].name, nominal=False),
-    Ablation("tracker command lead", ("tracker.command_lead=0",), CASES[1].name, nominal=False),
+    Ablation("LQR designed on EI = 8000 N m^2", (Override("lqr", "EI1", 10000.0), Override("lqr", "EI2", 10000.0)),
+             CASES[2].name),
+    Ablation("Eqs. (62)-(63) design model", (Override("lqr", "design_model", 1),), CASES[3].name),
+    Ablation("Eq. (59) from the realised acceleration", (Override("lqr", "compensation", 2),), CASES[1].name),
+    Ablation("tracker command every second sample", (Override("tracker", "command_period", 1),), CASES[6].name),
+    Ablation("band eps_sat = 0.04", (Override("tracker", "eps_sat", 0.02),), CASES[8].name),
+    Ablation("delay-augmented LQR gain", (Override("lqr", "delay_samples", 0),), CASES[1].name, nominal=False),
+    Ablation("tracker command lead", (Override("tracker", "command_lead", 0),), CASES[1].name, nominal=False),
     Ablation("(added) the delay declared, the host adding none", FLIGHT_DELAY_SETS, CASES[0].name),
 )
 
@@ -97,46 +105,41 @@ def ablation_requests(archives: dict[str, Path], root: Path) -> list[tuple[str, 
         names = [ablation.needed_by] + ([CASES[0].name] if ablation.nominal and ablation.needed_by != CASES[0].name else [])
         for j, name in enumerate(names):
             request = CASE[name].request(archives, FLIGHT, root / f"ablation-{i}-{j}")
-            out.append((ablation.name, name, replace(request, sets=request.sets + ablation.reverted)))
+            out.append((ablation.name, name,
+                        request.with_options(overrides=request.options.overrides + ablation.reverted)))
     return out
 
 
 def run_ablations(archives: dict[str, Path], root: Path, jobs: int = 2) -> dict[tuple[str, str], dict]:
     """{(ablation name, case name): outcome} (see ablation_requests)."""
     requests = ablation_requests(archives, root)
-    summaries = run_apart([request for *_, request in requests], jobs=jobs)
-    return {(name, case): outcome(summary, request.out)
-            for (name, case, request), summary in zip(requests, summaries)}
+    results = run_apart([request for *_, request in requests], jobs=jobs)
+    return {(name, case): outcome(result, request.out)
+            for (name, case, request), result in zip(requests, results)}
 
 
-def true_tracking(out: Path) -> dict:
-    """tracking_metrics of a run folder (results.csv with plant.ye[1..3]) on the true error
-    Eq. (66) - y_e (its summary's status says whether it completed), with last_second: the
-    largest position [m] and orientation [rad] error over the run's last second."""
+def last_second(out: Path) -> tuple[float, float]:
+    """The largest true position [m] and orientation [rad] error, target.yt_true - plant.ye,
+    over the last second of the run in `out` (its results.csv)."""
     run = read_run(out)
-    truth = Eq66Trajectory()
-    target = np.array([truth(t)[0] for t in run.times])
-    y_e = np.column_stack([run.columns[f"plant.ye[{i}]"] for i in (1, 2, 3)])
-    error = target - y_e
-    metrics = tracking_metrics(run.times, error, run.status == "completed", run.step_size)
+    error = run.vector("target.yt_true", 3) - run.vector("plant.ye", 3)
     last = run.times >= run.times[-1] - 1.0
-    metrics["last_second"] = (float(np.hypot(error[last, 0], error[last, 1]).max()),
-                              float(np.abs(error[last, 2]).max()))
-    return metrics
+    return float(np.hypot(error[last, 0], error[last, 1]).max()), float(np.abs(error[last, 2]).max())
 
 
-def outcome(summary: dict, out: Path) -> dict:
-    """One run's row: docked, settling_time [s] on the true error, the peaks of |F| (the
-    tracker's six commands) and |tau| (the LQR's ten moments) [N, N m], the status text, and
-    the LQR FMU's time per base step [ms]."""
-    peaks = summary["metrics"]["commands"]["peak"]
-    tracking = true_tracking(out)
+def outcome(result: RunResult, out: Path) -> dict:
+    """One run's row: docked and settling_time [s] as the metrics judge them (on the true
+    error), the largest true error over the last second, the peaks of |F| (the tracker's six
+    commands) and |tau| (the LQR's ten moments) [N, N m], the status text, and the LQR FMU's
+    time per base step [ms]."""
+    peaks, tracking = result.metrics["commands"]["peak"], result.metrics["tracking"]
+    assert tracking["judged_on"] == "true pose"
     return {"docked": tracking["docked"], "settling_time": tracking["settling_time"],
-            "last_second": tracking["last_second"],
+            "last_second": last_second(out),
             "F_peak": max(v for k, v in peaks.items() if k.startswith("tracker.F[")),
             "tau_peak": max(v for k, v in peaks.items() if k.startswith("lqr.tau[")),
-            "status": summary.get("message") or summary["status"],
-            "lqr_ms": 1e3 * summary["fmu_time_s"]["lqr"] / max(summary["steps"], 1)}
+            "status": result.outcome.message or result.outcome.status,
+            "lqr_ms": 1e3 * result.outcome.fmu_time_s["lqr"] / max(result.outcome.steps, 1)}
 
 
 def run_cases(archives: dict[str, Path], root: Path, scenarios=(PAPER, FLIGHT), cases=CASES,
@@ -145,9 +148,9 @@ def run_cases(archives: dict[str, Path], root: Path, scenarios=(PAPER, FLIGHT), 
     keys = [(case, scenario) for case in cases for scenario in scenarios]
     outs = [root / f"{scenario}-{i}" for i, (_, scenario) in enumerate(keys)]
     requests = [case.request(archives, scenario, out) for (case, scenario), out in zip(keys, outs)]
-    summaries = run_apart(requests, jobs=jobs)
-    return {(case.name, scenario): outcome(summary, out)
-            for (case, scenario), summary, out in zip(keys, summaries, outs)}
+    results = run_apart(requests, jobs=jobs)
+    return {(case.name, scenario): outcome(result, out)
+            for (case, scenario), result, out in zip(keys, results, outs)}
 
 
 def _cell(row: dict) -> str:
