@@ -151,7 +151,7 @@ def monte_carlo_on(client, base: RunRequest, samples: Sequence[Sample], runs: in
     out.mkdir(parents=True, exist_ok=True)
     run_lines(client, lines, None, out, "monte carlo", progress)
     keys = [s.key for s in samples]
-    write_sweep(lines, keys, None, base, out)
+    write_sweep(lines, keys, None, base, out, plot=False)  # plot_draws draws sweep.png
     docked = sum(1 for line in lines if line.runs[0]["docked"])
     low, high = wilson_interval(docked, runs)
     estimate = {"runs": runs, "docked": docked, "docking_probability": docked / runs,

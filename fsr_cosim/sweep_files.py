@@ -47,8 +47,9 @@ def write_run(folder: Path, probe: ProbeResult) -> None:
 
 
 def write_sweep(lines: Sequence[Line], keys: Sequence[str], bisect: BisectSpec | None,
-                base: RunRequest, out: Path) -> None:
-    """sweep.csv, sweep.json and sweep.png of finished lines."""
+                base: RunRequest, out: Path, plot: bool = True) -> None:
+    """sweep.csv, sweep.json and (unless not `plot`: a study that draws its own) sweep.png of
+    finished lines."""
     bisected = [bisect.key] if bisect else []
     with open(out / SWEEP_CSV, "w", newline="", encoding="utf-8") as file:
         writer = csv.writer(file)
@@ -62,7 +63,8 @@ def write_sweep(lines: Sequence[Line], keys: Sequence[str], bisect: BisectSpec |
                 "lines": [{"name": line.name, "values": line.values, "bracket": _bracket(line),
                            "runs": line.runs} for line in lines]}
     (out / SWEEP_JSON).write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
-    _plot(lines, keys, bisect, base.scenario.stem, out / SWEEP_PNG)
+    if plot:
+        _plot(lines, keys, bisect, base.scenario.stem, out / SWEEP_PNG)
 
 
 def _bracket(line: Line) -> dict | None:
