@@ -170,10 +170,9 @@ def plot_draws(lines: Sequence[Line], keys: Sequence[str], estimate: dict, title
     axes = figure.add_subplot()
     x_key, y_key = (keys[0], keys[1]) if len(keys) > 1 else (keys[0], None)
     for docked, marker, color, label in ((True, "o", "tab:blue", "docked"), (False, "x", "tab:red", "failed")):
-        chosen = [line for line in lines if line.runs[0]["docked"] == docked]
-        xs = [_plotted(line.values[x_key]) for line in chosen]
-        ys = [_plotted(line.values[y_key]) for line in chosen] if y_key else \
-            [lines.index(line) for line in chosen]
+        chosen = [(index, line) for index, line in enumerate(lines) if line.runs[0]["docked"] == docked]
+        xs = [_plotted(line.values[x_key]) for _, line in chosen]
+        ys = [_plotted(line.values[y_key]) if y_key else index for index, line in chosen]
         axes.scatter(xs, ys, marker=marker, color=color, s=16, label=f"{label} ({len(chosen)})")
     axes.set_xlabel(x_key)
     axes.set_ylabel(y_key or "run")
